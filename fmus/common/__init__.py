@@ -1,0 +1,1 @@
+"""Physics and FMI helpers shared by several FMUs."""

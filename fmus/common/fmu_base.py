@@ -1,0 +1,179 @@
+"""A pythonfmu slave with what FMI tools expect and pythonfmu 0.7 leaves out.
+
+* Every variable carries a unit and a description; the model description gets UnitDefinitions.
+* ModelStructure lists every output under Outputs and InitialUnknowns (``fmpy validate`` wants
+  the latter). Outputs change only in doStep, so Outputs declare no direct feedthrough
+  (``dependencies=""``); in initialization mode they may depend on every known, which the
+  InitialUnknowns say by leaving ``dependencies`` out.
+* In initialization mode outputs are refreshed from the current inputs and parameters on every
+  get, so a master can iterate connected values to a fixed point before the first step.
+* The instance checks that its class was imported from its own resources folder: pythonfmu runs
+  every FMU in the host's interpreter, and two FMUs whose entry modules share a name would
+  otherwise silently run the first one's code.
+* pythonfmu 0.7's native wrapper releases one reference too many to the entry module's
+  ``__dict__`` on every fmi2Instantiate (measured: the refcount drops by exactly one per
+  instantiation), so the second or third instance of an FMU in one process finds a freed dict and
+  fails or crashes. Each instance therefore keeps one reference to that dict for good.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+
+# SI base-unit exponents of the units this project uses (FMI 2.0 section 2.2.2)
+UNITS: dict[str, dict[str, float]] = {
+    "m": {"m": 1}, "m2": {"m": 2}, "m/s": {"m": 1, "s": -1}, "m/s2": {"m": 1, "s": -2},
+    "rad": {"rad": 1}, "rad/s": {"rad": 1, "s": -1}, "rad/s2": {"rad": 1, "s": -2},
+    "N": {"kg": 1, "m": 1, "s": -2}, "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N.s/m": {"kg": 1, "s": -1}, "kg": {"kg": 1}, "kg/m": {"kg": 1, "m": -1},
+    "kg.m2": {"kg": 1, "m": 2}, "s": {"s": 1}, "1/s": {"s": -1}, "W": {"kg": 1, "m": 2, "s": -3},
+    "1": {},
+}
+
+_KEPT_DICTS: list[dict] = []  # see the module docstring: pythonfmu 0.7 over-releases these
+
+_CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input,
+              "output": Fmi2Causality.output}
+_TYPES = {float: Real, bool: Boolean, int: Integer, str: String}
+
+
+class AwesSlave(Fmi2Slave):
+    """Base of the project's FMU classes: declare variables with :meth:`declare`."""
+
+    author = "awes-cosim developers"
+    license = "MIT"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._units: dict[str, str] = {}
+        self._outputs: list[str] = []
+        self._initializing = False
+        self.start_time = 0.0
+        self._cache: dict = {}
+        self._real_names: dict[int, str] = {}  # value reference -> attribute, for fast gets
+        self._real_inputs: dict[int, str] = {}  # settable Real variables
+        module = sys.modules.get(type(self).__module__)
+        if module is not None:
+            _KEPT_DICTS.append(vars(module))
+        self._check_origin()
+
+    def cached(self, key, factory):
+        """factory() once per key: data files and tables survive re-setups in init mode."""
+        if key not in self._cache:
+            self._cache[key] = factory()
+        return self._cache[key]
+
+    def _check_origin(self) -> None:
+        """Refuse to run when the entry module in sys.modules is not this FMU's own code."""
+        module = sys.modules.get(type(self).__module__)
+        loaded = getattr(module, "__file__", None)
+        if not self.resources or not loaded:
+            return
+        own = Path(self.resources) / Path(loaded).name
+        if not own.exists() or own.read_bytes() != Path(loaded).read_bytes():
+            raise RuntimeError(
+                f"FMU '{self.instance_name}': its entry module {type(self).__module__} is "
+                f"already loaded from {loaded} with different code; another FMU with the same "
+                "entry module name runs in this process (rebuild with `awes-cosim build`, which "
+                "gives every build its own module names)")
+
+    def declare(self, name: str, causality: str, start, unit: str = "1", description: str = "",
+                tunable: bool = False) -> None:
+        """Register attribute ``name`` as an FMI variable; its type follows ``start``."""
+        if unit not in UNITS:
+            raise ValueError(f"unit {unit!r} of {name} is not in fmu_base.UNITS")
+        setattr(self, name, start)
+        vtype = _TYPES[type(start)]
+        kwargs = {"causality": _CAUSALITY[causality], "description": description}
+        if causality == "parameter":
+            kwargs["variability"] = (Fmi2Variability.tunable if tunable
+                                     else Fmi2Variability.fixed)
+        elif causality == "input" and vtype is not Real:
+            kwargs["variability"] = Fmi2Variability.discrete
+        elif causality == "output" and vtype is not Real:
+            kwargs["variability"] = Fmi2Variability.discrete
+        var = vtype(name, **kwargs)
+        self.register_variable(var)
+        if vtype is Real:
+            self._units[name] = unit
+            self._real_names[var.value_reference] = name
+            if causality != "output":
+                self._real_inputs[var.value_reference] = name
+        if causality == "output":
+            self._outputs.append(name)
+
+    # ------------------------------------------------------------------ FMI life cycle
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self.start_time = start_time
+
+    def enter_initialization_mode(self):
+        self._initializing = True
+        self.setup()
+
+    def exit_initialization_mode(self):
+        self.setup()
+        self.start()
+        self._initializing = False
+
+    def get_real(self, vrs):
+        if self._initializing:
+            self.initial_outputs()
+        try:
+            names = self._real_names
+            values = self.__dict__
+            return [float(values[names[vr]]) for vr in vrs]
+        except (KeyError, IndexError, TypeError):
+            return super().get_real(vrs)  # raises pythonfmu's error for a non-Real reference
+
+    def set_real(self, vrs, values):
+        try:
+            names = self._real_inputs
+            attrs = self.__dict__
+            for vr, value in zip(vrs, values, strict=True):
+                attrs[names[vr]] = value
+        except (KeyError, IndexError, TypeError):
+            super().set_real(vrs, values)
+
+    def setup(self) -> None:
+        """Build the physics objects from the current parameter values."""
+
+    def initial_outputs(self) -> None:
+        """Compute outputs in initialization mode from the current inputs."""
+
+    def start(self) -> None:
+        """Fix the initial state from the final initialization-mode values."""
+
+    # ------------------------------------------------------------------ model description
+    def to_xml(self, model_options=None) -> Element:
+        root = super().to_xml(model_options or {})
+        variables = root.find("ModelVariables")
+        index = {}
+        for i, sv in enumerate(variables.findall("ScalarVariable")):
+            name = sv.get("name")
+            index[name] = i + 1
+            real = sv.find("Real")
+            if real is not None and name in self._units:
+                real.set("unit", self._units[name])
+        used = sorted(set(self._units.values()))
+        units = Element("UnitDefinitions")
+        for u in used:
+            unit = SubElement(units, "Unit", name=u)
+            SubElement(unit, "BaseUnit", {k: str(int(v)) for k, v in UNITS[u].items()})
+        position = list(root).index(root.find("CoSimulation")) + 1
+        root.insert(position, units)
+
+        structure = root.find("ModelStructure")
+        for child in list(structure):
+            structure.remove(child)
+        if self._outputs:
+            out_node = SubElement(structure, "Outputs")
+            for n in self._outputs:
+                SubElement(out_node, "Unknown", index=str(index[n]), dependencies="")
+            init_node = SubElement(structure, "InitialUnknowns")
+            for n in self._outputs:
+                SubElement(init_node, "Unknown", index=str(index[n]))
+        return root

@@ -1,0 +1,293 @@
+"""Vertical-axis rotors of section 2.2: eqs (1)-(5) and (7), and their lookup tables.
+
+Sign conventions (body axes x forward, y right, z down):
+
+* ``v_P`` is the velocity of the rotor hub relative to the air, eq (1) with the aircraft's velocity
+  relative to the air (erratum 4 of findings.md: the printed W_s - (U, V, W) is the air's velocity
+  relative to the aircraft and makes eqs (2)-(4) meaningless).
+* Thrust T acts along -z body (upwards for level flight); the induced velocity v_i is positive when
+  the rotor pushes air towards +z.
+* Omega >= 0 is the spin *speed*; each rotor's spin *direction* is ``spin = +1`` for a positive
+  rotation about +z body (clockwise seen from above) and -1 for counter-clockwise. The reaction
+  torque of the aerodynamic torque Q on the airframe is -spin * Q about z.
+
+The thrust and induced velocity come from equating momentum theory, eqs (2)-(3), with blade-element
+theory, eq (4). Both are proportional to rho, so v_i does not depend on rho and T scales with it;
+the tables still carry h as the paper's fifth input.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+RPM = 2.0 * math.pi / 60.0  # rad/s per rpm
+
+
+@dataclass(frozen=True)
+class RotorParams:
+    """Propeller parameters of Table 2 (SI units)."""
+
+    radius: float = 0.3841  # R_p, m (Table 2 'propeller radius'; see findings.md on radius/diameter)
+    blades: int = 2  # b_p
+    chord: float = 0.0823  # c_p, m
+    theta0: float = math.radians(12.3056)  # root blade angle, rad
+    theta1: float = math.radians(-4.6146)  # linear twist, rad
+    lift_slope: float = 4.0  # a_p, 1/rad
+    cd0: float = 0.03  # C_d0 of the blade airfoil
+    inertia: float = 1.2201e-4  # J_P, kg m2
+
+    @property
+    def disk_area(self) -> float:
+        """A_p = pi R_p^2 (m2)."""
+        return math.pi * self.radius**2
+
+
+def blade_element_thrust(vx, vy, vz, v_i, omega, rho, prm: RotorParams):
+    """Eq (4): T = rho a b c R / 4 [(v_z - v_i) Omega R + 2/3 (Omega R)^2 (th0 + 3/4 th1)
+    + (v_x^2 + v_y^2)(th0 + th1/2)]."""
+    k = rho * prm.lift_slope * prm.blades * prm.chord * prm.radius / 4.0
+    tip = omega * prm.radius
+    return k * (
+        (vz - v_i) * tip
+        + (2.0 / 3.0) * tip**2 * (prm.theta0 + 0.75 * prm.theta1)
+        + (vx**2 + vy**2) * (prm.theta0 + 0.5 * prm.theta1)
+    )
+
+
+def momentum_thrust(vx, vy, vz, v_i, rho, prm: RotorParams):
+    """Eqs (2)-(3): T = 2 rho A_p v' v_i with v' = sqrt(v_x^2 + v_y^2 + (v_z - v_i)^2)."""
+    v_eff = np.sqrt(vx**2 + vy**2 + (vz - v_i) ** 2)
+    return 2.0 * rho * prm.disk_area * v_eff * v_i
+
+
+def solve_rotor(vx, vy, vz, omega, rho, prm: RotorParams, iterations: int = 60):
+    """Solve eqs (2)-(4) for (T, v_i) by bisection, elementwise over numpy arrays.
+
+    f(v_i) = momentum - blade-element thrust tends to -inf as v_i -> -inf and to +inf as
+    v_i -> +inf, so a root always exists. f is increasing for v_i >= max(v_z, 0) (net flow down
+    through the disk), so where f(max(v_z, 0)) <= 0 the root there is unique and it is the normal
+    working state that continues from hover; it is taken. Otherwise (windmill brake state) the root
+    lies below max(v_z, 0). Several roots exist only in steep vertical descent (vortex ring state,
+    where momentum theory does not hold); the normal working state is preferred there too. A
+    stopped rotor (Omega = 0) gives no thrust and no induced velocity.
+    """
+    vx, vy, vz, omega, rho = np.broadcast_arrays(*(np.asarray(a, float) for a in
+                                                   (vx, vy, vz, omega, rho)))
+
+    def f(v):
+        return (momentum_thrust(vx, vy, vz, v, rho, prm)
+                - blade_element_thrust(vx, vy, vz, v, omega, rho, prm))
+
+    bound = 10.0 * (np.abs(omega) * prm.radius + np.sqrt(vx**2 + vy**2 + vz**2)) + 10.0
+    split = np.maximum(vz, 0.0)
+    upper_branch = f(split) <= 0.0
+    lo = np.where(upper_branch, split, -bound)
+    hi = np.where(upper_branch, bound, split)
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        positive = f(mid) > 0.0
+        hi = np.where(positive, mid, hi)
+        lo = np.where(positive, lo, mid)
+    v_i = 0.5 * (lo + hi)
+    thrust = momentum_thrust(vx, vy, vz, v_i, rho, prm)
+    stopped = omega <= 0.0
+    return np.where(stopped, 0.0, thrust), np.where(stopped, 0.0, v_i)
+
+
+def rotor_torque(thrust, v_i, vx, vy, vz, omega, rho, prm: RotorParams):
+    """Eq (5): Q = (P_induced + P_profile) / Omega, P_induced = T (v_i - v_z),
+    P_profile = rho C_d0 b c Omega R^2 / 8 [(Omega R)^2 + v_x^2 + v_y^2]. Zero when stopped."""
+    omega = np.asarray(omega, float)
+    p_induced = thrust * (v_i - vz)
+    p_profile = (rho * prm.cd0 * prm.blades * prm.chord * omega * prm.radius**2 / 8.0
+                 * ((omega * prm.radius) ** 2 + vx**2 + vy**2))
+    safe = np.where(omega > 0.0, omega, 1.0)
+    return np.where(omega > 0.0, (p_induced + p_profile) / safe, 0.0)
+
+
+def gyroscopic_moment(p: float, q: float, r: float, spin: float, omega: float,
+                      prm: RotorParams) -> tuple[float, float, float]:
+    """Eq (7): M_G = -omega_b x (0, 0, spin J_P Omega) for a rotor spinning about body z."""
+    h = spin * prm.inertia * omega
+    # -(p, q, r) x (0, 0, h) = -(q h, -p h, 0)
+    return (-q * h, p * h, 0.0)
+
+
+@dataclass(frozen=True)
+class RotorLayout:
+    """Rotor positions relative to the CG and spin directions, numbered as eq (10).
+
+    1 front-right, 2 rear-left, 3 front-left, 4 rear-right (the signs of eq (10)); diagonal pairs
+    spin the same way: 1 and 2 counter-clockwise seen from above (spin -1), 3 and 4 clockwise.
+    """
+
+    x_p: float = 0.55
+    y_p: float = 0.70
+    spins: tuple[float, float, float, float] = (-1.0, -1.0, 1.0, 1.0)
+
+    def positions(self) -> tuple[tuple[float, float, float], ...]:
+        """Hub positions p_Pi/CG in body axes (m)."""
+        x, y = self.x_p, self.y_p
+        return ((x, y, 0.0), (-x, -y, 0.0), (x, -y, 0.0), (-x, y, 0.0))
+
+
+def hub_velocities(v_rel: tuple[float, float, float], rates: tuple[float, float, float],
+                   layout: RotorLayout) -> np.ndarray:
+    """Eq (1): v_Pi = v_rel + omega x p_Pi/CG for the four hubs, as a (4, 3) array."""
+    p, q, r = rates
+    out = np.empty((4, 3))
+    for i, (x, y, z) in enumerate(layout.positions()):
+        out[i, 0] = v_rel[0] + q * z - r * y
+        out[i, 1] = v_rel[1] + r * x - p * z
+        out[i, 2] = v_rel[2] + p * y - q * x
+    return out
+
+
+# --------------------------------------------------------------------------- lookup tables
+
+@dataclass(frozen=True)
+class TableGrid:
+    """Uniform grids of the five table inputs: (start, stop, count) each, SI units.
+
+    v_Px and v_Py enter eqs (2)-(5) only squared, so their grids start at 0 and the lookup uses
+    their magnitudes.
+    """
+
+    vx: tuple[float, float, int] = (0.0, 70.0, 29)
+    vy: tuple[float, float, int] = (0.0, 20.0, 9)
+    vz: tuple[float, float, int] = (-30.0, 30.0, 31)
+    omega: tuple[float, float, int] = (0.0, 5500.0 * RPM, 67)
+    h: tuple[float, float, int] = (0.0, 1000.0, 3)
+
+    def axes(self) -> list[np.ndarray]:
+        """The five grid vectors."""
+        return [np.linspace(*g) for g in (self.vx, self.vy, self.vz, self.omega, self.h)]
+
+
+class RotorTables:
+    """T = f_T(v_Px, v_Py, v_Pz, Omega, h) and v_i = f_v(...) of section 2.2, multilinear.
+
+    Lookups are vectorised over rotors: one call serves all four.
+    """
+
+    def __init__(self, grid: TableGrid, thrust: np.ndarray, induced: np.ndarray,
+                 params: RotorParams):
+        self.grid = grid
+        self.params = params
+        axes = grid.axes()
+        self._lo = np.array([a[0] for a in axes])
+        self._step = np.array([a[1] - a[0] for a in axes])
+        self._top = np.array([len(a) - 1 for a in axes], float) - 1e-9
+        self.thrust = np.ascontiguousarray(thrust, dtype=float)
+        self.induced = np.ascontiguousarray(induced, dtype=float)
+        strides = np.array(self.thrust.strides) // self.thrust.itemsize
+        corners = np.array(list(itertools.product((0, 1), repeat=5)))
+        self._strides = strides
+        self._offsets = corners @ strides
+        self._corner_mask = corners.astype(bool)
+        self._flat = np.stack([self.thrust.ravel(), self.induced.ravel()], axis=1)
+
+    def lookup(self, v_p: np.ndarray, omega: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """(T, v_i) for hub velocities v_p (n, 3), speeds omega (n,), altitude h."""
+        n = len(omega)
+        x = np.empty((n, 5))
+        x[:, 0] = np.abs(v_p[:, 0])
+        x[:, 1] = np.abs(v_p[:, 1])
+        x[:, 2] = v_p[:, 2]
+        x[:, 3] = omega
+        x[:, 4] = h
+        x = np.clip((x - self._lo) / self._step, 0.0, self._top)
+        base = np.floor(x)
+        frac = x - base
+        idx = base.astype(np.int64) @ self._strides
+        weights = np.where(self._corner_mask[None, :, :], frac[:, None, :],
+                           1.0 - frac[:, None, :]).prod(axis=2)
+        values = self._flat[idx[:, None] + self._offsets[None, :]]  # (n, 32, 2)
+        out = np.einsum("nc,nck->nk", weights, values)
+        return out[:, 0], out[:, 1]
+
+    def save(self, path: Path) -> None:
+        """Write the tables and the parameters they were solved for to an .npz file."""
+        np.savez_compressed(
+            path, thrust=self.thrust.astype(np.float32), induced=self.induced.astype(np.float32),
+            grid=np.array([list(g) for g in (self.grid.vx, self.grid.vy, self.grid.vz,
+                                              self.grid.omega, self.grid.h)]),
+            params=np.array([asdict(self.params)[k] for k in _PARAM_KEYS]))
+
+    @classmethod
+    def load(cls, path: Path) -> RotorTables:
+        """Read tables written by :meth:`save`."""
+        with np.load(path) as data:
+            g = [tuple(row) for row in data["grid"]]
+            grid = TableGrid(*[(float(a), float(b), int(c)) for a, b, c in g])
+            params = RotorParams(**dict(zip(_PARAM_KEYS, (float(v) for v in data["params"]),
+                                            strict=True)))
+            params = RotorParams(**{**asdict(params), "blades": int(params.blades)})
+            return cls(grid, data["thrust"], data["induced"], params)
+
+
+_PARAM_KEYS = ("radius", "blades", "chord", "theta0", "theta1", "lift_slope", "cd0", "inertia")
+
+
+def build_tables(params: RotorParams, grid: TableGrid | None = None) -> RotorTables:
+    """Solve eqs (2)-(4) on every grid node (vectorised bisection, about a second)."""
+    from .atmosphere import density
+
+    grid = grid or TableGrid()
+    vx, vy, vz, om, h = np.meshgrid(*grid.axes(), indexing="ij")
+    rho = np.vectorize(density)(h)
+    thrust, induced = solve_rotor(vx, vy, vz, om, rho, params)
+    return RotorTables(grid, thrust, induced, params)
+
+
+def same_params(a: RotorParams, b: RotorParams, rtol: float = 1e-6) -> bool:
+    """True when two parameter sets give the same tables (float32 storage tolerance)."""
+    da, db = asdict(a), asdict(b)
+    return all(math.isclose(da[k], db[k], rel_tol=rtol, abs_tol=1e-12) for k in _PARAM_KEYS)
+
+
+def load_or_build(path: Path, params: RotorParams) -> RotorTables:
+    """Tables for ``params``: the bundled file when it was solved for them, else solved now."""
+    if path.exists():
+        tables = RotorTables.load(path)
+        if same_params(tables.params, params):
+            return tables
+    return build_tables(params)
+
+
+class RotorSet:
+    """The four rotors of one aircraft: tables, layout and eqs (1), (5), (7), (10)."""
+
+    def __init__(self, tables: RotorTables, layout: RotorLayout):
+        self.tables = tables
+        self.params = tables.params
+        self.layout = layout
+
+    def forces(self, v_rel, rates, omegas, h: float, rho: float):
+        """Thrusts T_i (N), torques Q_i (N m) and the total moment eq (10) + eq (7) (N m).
+
+        v_rel is the aircraft's velocity relative to the air in body axes, rates (p, q, r).
+        Returns (T, Q, (Mx, My, Mz)).
+        """
+        v_p = hub_velocities(v_rel, rates, self.layout)
+        om = np.asarray(omegas, float)
+        thrust, v_i = self.tables.lookup(v_p, om, h)
+        thrust = np.where(om > 0.0, thrust, 0.0)
+        torque = rotor_torque(thrust, v_i, v_p[:, 0], v_p[:, 1], v_p[:, 2], om, rho, self.params)
+        t1, t2, t3, t4 = (float(t) for t in thrust)
+        y_p, x_p = self.layout.y_p, self.layout.x_p
+        mx = y_p * (t3 + t2 - t1 - t4)
+        my = x_p * (t1 + t3 - t2 - t4)
+        mz = 0.0
+        for s, qi in zip(self.layout.spins, torque, strict=True):
+            mz -= s * float(qi)
+        for s, o in zip(self.layout.spins, om, strict=True):
+            gx, gy, _ = gyroscopic_moment(*rates, s, float(o), self.params)
+            mx += gx
+            my += gy
+        return thrust, torque, (mx, my, mz)

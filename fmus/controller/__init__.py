@@ -1,0 +1,1 @@
+"""Controller FMU: traction guidance, fault detection and rotor recovery (section 3)."""

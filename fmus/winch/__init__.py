@@ -1,0 +1,1 @@
+"""Winch FMU: closed-loop reel-out speed and reeled-out length (section 2.1)."""

@@ -1,0 +1,182 @@
+"""awes-cosim: command line of the co-simulation (a thin layer over ``simulate()``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from . import __version__
+
+EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("structure", nargs="?", metavar="SSP_OR_SSD",
+                   help="system structure to run (default: the built reference system)")
+    p.add_argument("--variant", default="SystemStructure",
+                   help="built variant of ssp/ to run when no file is given "
+                        "(SystemStructure, no_aftc; default %(default)s)")
+    p.add_argument("--wind", type=float, metavar="M_PER_S", help="mean wind speed")
+    p.add_argument("--turbulence", type=float, metavar="FRACTION",
+                   help="uniform wind perturbation, fraction of the mean (paper: 0.1)")
+    p.add_argument("--seed", type=int, metavar="N", help="seed of the wind perturbation")
+    p.add_argument("--stop-time", type=float, default=70.0, metavar="S",
+                   help="simulated time (default %(default)s s)")
+    p.add_argument("--step", type=float, metavar="S",
+                   help="communication step (default: the structure's, 0.01 s)")
+    p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"),
+                   help="master algorithm (default: the structure's, gauss-seidel)")
+    p.add_argument("--order", metavar="A,B,...",
+                   help="Gauss-Seidel order, every component once, comma separated")
+    p.add_argument("--fault", choices=("rudder-stuck", "none"), default="rudder-stuck",
+                   help="actuator fault (default %(default)s)")
+    p.add_argument("--fault-time", type=float, default=35.0, metavar="S",
+                   help="time the rudder sticks (default %(default)s s)")
+    p.add_argument("--fault-value", type=float, default=0.0, metavar="DEG",
+                   help="angle the rudder sticks at (default %(default)s deg)")
+    p.add_argument("--no-aftc", action="store_true",
+                   help="switch the rotor recovery off (detection still runs)")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="COMPONENT.PARAMETER=VALUE",
+                   help="override a parameter (repeatable); Real values may carry a unit, "
+                        "e.g. controller.elevator_trim=-4deg")
+    p.add_argument("--scenario", metavar="FILE", help="TOML or JSON file of timed events")
+    p.add_argument("--reference", metavar="DIR",
+                   help="a reference run's folder: add the distance to its trajectory over one "
+                        "of its loop periods from the fault to summary.json")
+    p.add_argument("--out", metavar="DIR", help="output folder (default runs/run-<time>)")
+    p.add_argument("--no-plots", action="store_true", help="skip the plots")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or report")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of awes-cosim."""
+    parser = argparse.ArgumentParser(
+        prog="awes-cosim",
+        description="FMI co-simulation of a pumping airborne wind energy system in traction, "
+                    "with active fault-tolerant flight control.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks and FMU logs")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    b = sub.add_parser("build", help="build all FMUs and .ssp archives into build/")
+    b.add_argument("--out", metavar="DIR", help="build folder (default build/)")
+    r = sub.add_parser("run", help="run a system structure (default: the reference scenario: "
+                                   "12 m/s, rudder stuck at 0 deg at 35 s, AFTC on, 70 s)")
+    _add_run_options(r)
+    i = sub.add_parser("inspect", help="components, variables, connections and parameters of "
+                                       "an .ssp, .ssd or .fmu")
+    i.add_argument("path", metavar="SSP_OR_FMU")
+    return parser
+
+
+def _run(args) -> int:
+    from .simulation import RunOptions, simulate
+
+    opt = RunOptions(
+        structure=args.structure, variant=args.variant, stop_time=args.stop_time,
+        step=args.step, algorithm=args.algorithm,
+        order=args.order.split(",") if args.order else None, wind=args.wind,
+        turbulence=args.turbulence, seed=args.seed, fault=args.fault,
+        fault_time=args.fault_time, fault_value_deg=args.fault_value,
+        aftc=False if args.no_aftc else None, overrides=args.overrides,
+        scenario_file=args.scenario, out_dir=args.out, plots=not args.no_plots,
+        progress=not args.quiet, reference=args.reference, debug=args.debug)
+    result = simulate(opt)
+    if not args.quiet:
+        print(report(result.summary, result.out_dir))
+    return 0 if result.summary["status"] == "completed" else EXIT_INTERRUPTED
+
+
+def report(s: dict, out_dir: Path) -> str:
+    """A few lines a person reads after a run."""
+    def f(key, fmt="{:.1f}"):
+        v = s.get(key)
+        return "-" if v is None else fmt.format(v)
+
+    lines = [f"status {s['status']}: {s['sim_time_s']:.1f} s simulated in "
+             f"{s['wall_time_s']:.1f} s ({f('real_time_factor')}x real time)"]
+    fault = s.get("fault")
+    if fault:
+        det = s.get("fault_detected_time_s")
+        lines.append(f"fault: rudder stuck at {fault['value_deg']:g} deg at {fault['time_s']:g} s; "
+                     + (f"detected at {det:.2f} s ({s['detection_delay_s']:.2f} s later)"
+                        if det is not None else "not detected")
+                     + f"; AFTC {'on' if s['aftc_enabled'] else 'off'}")
+    elif s.get("false_alarm"):
+        lines.append(f"false alarm at {s['fault_detected_time_s']:.2f} s")
+    lines.append(f"loops {s.get('loops_completed')} (period {f('loop_period_s', '{:.2f}')} s), "
+                 f"radius {f('mean_radius_m')} m for R_t {f('radius_setpoint_m', '{:g}')} m "
+                 f"(rms error {f('radius_rms_error_m')} m)")
+    lines.append(f"tether force {f('mean_ground_tether_force_N', '{:.0f}')} N, reel-out "
+                 f"{f('mean_reel_out_speed_mps', '{:.2f}')} m/s, power "
+                 f"{f('mean_mechanical_power_W', '{:.0f}')} W; lowest altitude "
+                 f"{f('min_altitude_m')} m ({f('min_altitude_after_first_loop_m')} m after the "
+                 "first loop)")
+    if s.get("ground_contact_time_s") is not None:
+        lines.append(f"ground contact at {s['ground_contact_time_s']:.2f} s")
+    if "avg_distance_to_reference_m" in s:
+        lines.append(f"distance to the reference: {s['avg_distance_to_reference_m']:.1f} m "
+                     f"average, {s['max_distance_to_reference_m']:.1f} m max")
+    lines.append(f"results in {out_dir}/ (results.csv, summary.json, plots)")
+    return "\n".join(lines)
+
+
+def _build(args) -> int:
+    from .build import BUILD_DIR, build_all
+
+    out = build_all(Path(args.out) if args.out else BUILD_DIR)
+    for kind in ("fmus", "ssp"):
+        for p in out[kind]:
+            print(p)
+    return 0
+
+
+def _inspect(args) -> int:
+    from .inspect import inspect_path
+
+    print(inspect_path(Path(args.path)))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return EXIT_USAGE
+    handlers = {"build": _build, "run": _run, "inspect": _inspect}
+    try:
+        return handlers[args.command](args)
+    except KeyboardInterrupt:
+        print("awes-cosim: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as err:  # noqa: BLE001 - every error becomes one line without --debug
+        if args.debug:
+            raise
+        code, message = classify(err)
+        print(f"awes-cosim: error: {message}", file=sys.stderr)
+        return code
+
+
+def classify(err: Exception) -> tuple[int, str]:
+    """Exit code and one-line message of an error."""
+    from .master import SimulationError
+    from .scenario import ScenarioError
+    from .simulation import UsageError
+    from .ssp import SystemStructureError
+
+    text = " ".join(str(err).split()) or type(err).__name__
+    if isinstance(err, UsageError | SystemStructureError | ScenarioError | FileNotFoundError):
+        return EXIT_USAGE, text
+    if isinstance(err, SimulationError):
+        return EXIT_FAILED, text
+    if isinstance(err, json.JSONDecodeError):
+        return EXIT_USAGE, f"invalid JSON: {text}"
+    return EXIT_FAILED, f"{type(err).__name__}: {text} (run with --debug for the traceback)"
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,407 @@
+"""The co-simulation master: slaves, initialization, Gauss-Seidel or Jacobi stepping.
+
+Split after libcosim: a :class:`Slave` wraps one FMU instance (fmpy) with pre-allocated buffers, so
+every step does one batched ``fmi2SetReal`` of the connected inputs and one batched
+``fmi2GetReal`` of the outputs per FMU; :class:`Master` owns the connection graph and the
+algorithm; manipulators (``scenario.py``) change inputs at given times; observers
+(``observers.py``) see every step.
+
+Stepping order (Gauss-Seidel): components whose outputs feed other components' inputs *directly*
+(ModelStructure/Outputs dependencies) must be stepped after their sources; that graph fixes the order
+where it has edges, and the system structure's order (its ``order`` annotation, else the order of
+its elements) decides the rest. Jacobi steps every FMU from the values at the start of the step.
+
+Initialization: all FMUs enter initialization mode; connected values are propagated in the
+stepping order until no output changes by more than ``init_tolerance`` (relative to its size, at
+least 1), then all exit initialization mode.
+"""
+
+from __future__ import annotations
+
+import atexit
+import ctypes
+import hashlib
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import fmpy
+import numpy as np
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
+
+from . import ssp
+
+ALGORITHMS = ("gauss-seidel", "jacobi")
+_STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
+
+
+# fmpy's logger proxy is process-wide, so one callback receives every FMU's messages and hands
+# each to its instance by name.
+_INSTANCES: dict[str, Slave] = {}
+
+
+def _register(slave: Slave) -> str:
+    name, k = slave.name, 1
+    while name in _INSTANCES:
+        k += 1
+        name = f"{slave.name}#{k}"
+    _INSTANCES[name] = slave
+    return name
+
+
+def _dispatch(_component, instance, status, _category, message) -> None:
+    name = instance.decode("utf-8", "replace") if instance else ""
+    text = message.decode("utf-8", "replace") if message else ""
+    slave = _INSTANCES.get(name)
+    if slave is not None:
+        slave.receive(status, text)
+
+
+_LOGGER = fmi2CallbackLoggerTYPE(_dispatch)
+_CALLBACKS: list[fmi2CallbackFunctions] = []
+
+
+def _callbacks() -> fmi2CallbackFunctions:
+    """The process-wide callback structure; never freed, as FMUs may keep pointers to it."""
+    if not _CALLBACKS:
+        cb = fmi2CallbackFunctions()
+        cb.logger = _LOGGER
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
+        try:
+            from fmpy.logging import addLoggerProxy
+
+            addLoggerProxy(ctypes.byref(cb))
+        except Exception:
+            pass
+        _CALLBACKS.append(cb)
+    return _CALLBACKS[0]
+
+# pythonfmu FMUs import their code into this interpreter from their extraction folder and keep
+# it there, so an FMU is extracted once per process (by content) and removed at exit.
+_EXTRACTED: dict[str, str] = {}
+
+
+def _extract(fmu_path: Path) -> str:
+    digest = hashlib.sha256(fmu_path.read_bytes()).hexdigest()
+    if digest not in _EXTRACTED or not Path(_EXTRACTED[digest]).exists():
+        _EXTRACTED[digest] = fmpy.extract(str(fmu_path))
+    return _EXTRACTED[digest]
+
+
+@atexit.register
+def _remove_extracted() -> None:
+    for folder in _EXTRACTED.values():
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+class SimulationError(RuntimeError):
+    """A failure during the run, stated in one line (component, time, FMU message)."""
+
+
+@dataclass
+class MasterOptions:
+    """How to run the system."""
+
+    step: float = 0.01
+    start_time: float = 0.0
+    stop_time: float = 70.0
+    algorithm: str = "gauss-seidel"
+    order: list[str] | None = None
+    init_tolerance: float = 1e-10
+    init_max_iterations: int = 100
+
+
+class Slave:
+    """One FMU instance with batched, pre-allocated real input/output buffers."""
+
+    def __init__(self, name: str, fmu_path: Path, debug: bool = False):
+        self.name = name
+        self.md = fmpy.read_model_description(str(fmu_path), validate=False)
+        if self.md.coSimulation is None:
+            raise SimulationError(f"{fmu_path}: not a co-simulation FMU")
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        self.unzipdir = _extract(Path(fmu_path))
+        self.messages: list[str] = []
+        self.debug = debug
+        self.instance_name = _register(self)
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier,
+                             instanceName=self.instance_name)
+        self.instantiated = False
+        self.outputs: list[str] = [v.name for v in self.md.modelVariables
+                                   if v.causality == "output" and v.type == "Real"]
+        self.inputs: list[str] = []
+        self.wall = 0.0  # seconds spent in this FMU's calls
+
+    def receive(self, status: int, message: str) -> None:
+        """A log message from this FMU."""
+        self.messages.append(f"[{_STATUS[status] if 0 <= status < 6 else status}] {message}")
+        if self.debug:
+            print(f"{self.name}: {self.messages[-1]}")
+
+    def instantiate(self) -> None:
+        """fmi2Instantiate."""
+        self.fmu.instantiate(callbacks=_callbacks(), loggingOn=True)
+        self.instantiated = True
+
+    def bind(self, inputs: list[str]) -> None:
+        """Allocate the buffers of the connected inputs and the recorded outputs."""
+        self.inputs = inputs
+        vr_in = [self.variables[n].valueReference for n in inputs]
+        vr_out = [self.variables[n].valueReference for n in self.outputs]
+        self._in_vr = (ctypes.c_uint * len(vr_in))(*vr_in)
+        self._out_vr = (ctypes.c_uint * len(vr_out))(*vr_out)
+        self._in_buf = (ctypes.c_double * max(1, len(vr_in)))()
+        self._out_buf = (ctypes.c_double * max(1, len(vr_out)))()
+        self.in_values = np.ctypeslib.as_array(self._in_buf)[: len(vr_in)]
+        self.out_values = np.ctypeslib.as_array(self._out_buf)[: len(vr_out)]
+        self._n_in, self._n_out = len(vr_in), len(vr_out)
+
+    def set_inputs(self) -> None:
+        """One batched fmi2SetReal of ``in_values``."""
+        if self._n_in:
+            self.fmu.fmi2SetReal(self.fmu.component, self._in_vr, self._n_in, self._in_buf)
+
+    def get_outputs(self) -> None:
+        """One batched fmi2GetReal into ``out_values``."""
+        if self._n_out:
+            self.fmu.fmi2GetReal(self.fmu.component, self._out_vr, self._n_out, self._out_buf)
+
+    def set_value(self, name: str, value) -> None:
+        """Set one variable of any type (parameters, scenario events)."""
+        v = self.variables[name]
+        vr = [v.valueReference]
+        if v.type == "Real":
+            self.fmu.setReal(vr, [float(value)])
+        elif v.type == "Integer":
+            self.fmu.setInteger(vr, [int(value)])
+        elif v.type == "Boolean":
+            self.fmu.setBoolean(vr, [bool(value)])
+        elif v.type == "String":
+            self.fmu.setString(vr, [str(value)])
+        else:
+            raise SimulationError(f"{self.name}.{name}: type {v.type} cannot be set")
+
+    def get_value(self, name: str):
+        """Read one variable of any type."""
+        v = self.variables[name]
+        getter = {"Real": self.fmu.getReal, "Integer": self.fmu.getInteger,
+                  "Boolean": self.fmu.getBoolean, "String": self.fmu.getString}[v.type]
+        return getter([v.valueReference])[0]
+
+    def last_error(self) -> str:
+        """The FMU's most recent error message, condensed to its last line."""
+        for m in reversed(self.messages):
+            if m.startswith(("[ERROR]", "[FATAL]", "[WARNING]")):
+                lines = [ln.strip() for ln in m.splitlines() if ln.strip()]
+                return lines[-1] if lines else m
+        return "no message from the FMU"
+
+    def close(self) -> None:
+        """Terminate and free the instance."""
+        if self.instantiated:
+            try:
+                self.fmu.terminate()
+            except Exception:
+                pass
+            try:
+                # fmi2FreeInstance only: unloading a pythonfmu library and loading it again in
+                # the same process crashes the interpreter, so libraries stay loaded
+                self.fmu.fmi2FreeInstance(self.fmu.component)
+            except Exception:
+                pass
+            self.instantiated = False
+        _INSTANCES.pop(self.instance_name, None)
+
+
+@dataclass
+class _Route:
+    """Where one FMU's connected inputs come from in the global output vector."""
+
+    source: np.ndarray
+    factor: np.ndarray
+    offset: np.ndarray
+    held: np.ndarray = field(default=None)  # NaN where not held
+    once: np.ndarray = field(default=None)  # NaN where no one-step override
+
+
+def stepping_order(structure: ssp.SystemStructure, slaves: dict[str, Slave],
+                   preferred: list[str] | None) -> list[str]:
+    """Order of a Gauss-Seidel sweep: direct-feedthrough sources first, then ``preferred``."""
+    names = list(structure.components)
+    rank = {n: i for i, n in enumerate(preferred or names)}
+    for n in names:
+        rank.setdefault(n, len(rank))
+    feedthrough: dict[str, set[str]] = {n: set() for n in names}
+    for c in structure.connections:
+        md = slaves[c.start[0]].md
+        out = next(u for u in md.outputs if u.variable.name == c.start[1])
+        if out.dependencies:  # the output depends directly on some inputs of its FMU
+            feedthrough[c.end[0]].add(c.start[0])
+    order, placed = [], set()
+    while len(order) < len(names):
+        ready = [n for n in names if n not in placed and feedthrough[n] <= placed | {n}]
+        if not ready:
+            loop = sorted(n for n in names if n not in placed)
+            raise SimulationError(f"{structure.source}: algebraic loop through direct "
+                                  f"feedthrough between {', '.join(loop)}")
+        nxt = min(ready, key=rank.__getitem__)
+        order.append(nxt)
+        placed.add(nxt)
+    return order
+
+
+class Master:
+    """Connects the slaves of a checked system structure and advances them."""
+
+    def __init__(self, structure: ssp.SystemStructure, slaves: dict[str, Slave],
+                 options: MasterOptions):
+        if options.algorithm not in ALGORITHMS:
+            raise SimulationError(f"algorithm must be one of {ALGORITHMS}, "
+                                  f"got '{options.algorithm}'")
+        if options.step <= 0.0:
+            raise SimulationError(f"step must be positive, got {options.step}")
+        self.structure = structure
+        self.slaves = slaves
+        self.options = options
+        self.order = stepping_order(structure, slaves, options.order)
+        descriptions = {n: s.md for n, s in slaves.items()}
+        # global vector of all real outputs
+        self.columns: list[str] = []
+        self.slices: dict[str, slice] = {}
+        for n in self.order:
+            s = slaves[n]
+            start = len(self.columns)
+            self.columns += [f"{n}.{o}" for o in s.outputs]
+            self.slices[n] = slice(start, len(self.columns))
+        self.values = np.zeros(len(self.columns))
+        index = {c: i for i, c in enumerate(self.columns)}
+        per_slave: dict[str, list] = {n: [] for n in self.order}
+        for c in structure.connections:
+            f, o = ssp.connection_factor(c, descriptions, structure.units)
+            per_slave[c.end[0]].append((c.end[1], index[f"{c.start[0]}.{c.start[1]}"], f, o))
+        self.routes: dict[str, _Route] = {}
+        for n, entries in per_slave.items():
+            slaves[n].bind([e[0] for e in entries])
+            k = len(entries)
+            self.routes[n] = _Route(np.array([e[1] for e in entries], dtype=int),
+                                    np.array([e[2] for e in entries]),
+                                    np.array([e[3] for e in entries]),
+                                    np.full(k, np.nan), np.full(k, np.nan))
+        self.time = options.start_time
+
+    # ----------------------------------------------------------------- plumbing
+    def _feed(self, name: str) -> None:
+        r = self.routes[name]
+        s = self.slaves[name]
+        if len(r.source):
+            v = self.values[r.source] * r.factor + r.offset
+            held = ~np.isnan(r.held)
+            v[held] = r.held[held]
+            once = ~np.isnan(r.once)
+            if once.any():
+                v[once] = r.once[once]
+                r.once[:] = np.nan
+            s.in_values[:] = v
+            s.set_inputs()
+
+    def _collect(self, name: str) -> None:
+        s = self.slaves[name]
+        s.get_outputs()
+        self.values[self.slices[name]] = s.out_values
+
+    def _call(self, name: str, what: str, fn, *args):
+        s = self.slaves[name]
+        t0 = time.perf_counter()
+        try:
+            return fn(*args)
+        except FMICallException:
+            raise SimulationError(f"{name}: {what} failed at t = {self.time:.3f} s: "
+                                  f"{s.last_error()}") from None
+        finally:
+            s.wall += time.perf_counter() - t0
+
+    def input_slot(self, component: str, variable: str) -> int | None:
+        """Index of a connected input in its component's input buffer, or None."""
+        try:
+            return self.slaves[component].inputs.index(variable)
+        except ValueError:
+            return None
+
+    def hold(self, component: str, variable: str, value: float | None) -> None:
+        """Override a connected input from now on (None releases it)."""
+        i = self.input_slot(component, variable)
+        self.routes[component].held[i] = np.nan if value is None else value
+
+    def override_once(self, component: str, variable: str, value: float) -> None:
+        """Override a connected input for the next step only."""
+        i = self.input_slot(component, variable)
+        self.routes[component].once[i] = value
+
+    # ----------------------------------------------------------------- life cycle
+    def initialize(self, parameters: dict[str, dict[str, object]]) -> int:
+        """Instantiate, set parameters, iterate connected values to a fixed point.
+
+        Returns the number of sweeps the fixed point took.
+        """
+        opt = self.options
+        for n in self.order:
+            s = self.slaves[n]
+            self._call(n, "instantiate", s.instantiate)
+            for var, value in parameters.get(n, {}).items():
+                self._call(n, f"setting {var}", s.set_value, var, value)
+            self._call(n, "setupExperiment", s.fmu.setupExperiment, None, opt.start_time,
+                        opt.stop_time)
+        for n in self.order:
+            self._call(n, "enterInitializationMode", self.slaves[n].fmu.enterInitializationMode)
+        for n in self.order:
+            self._call(n, "initial outputs", self._collect, n)
+        for sweep in range(1, opt.init_max_iterations + 1):
+            before = self.values.copy()
+            for n in self.order:
+                self._call(n, "initial inputs", self._feed, n)
+                self._call(n, "initial outputs", self._collect, n)
+            change = np.abs(self.values - before) / np.maximum(1.0, np.abs(self.values))
+            if float(change.max(initial=0.0)) <= opt.init_tolerance:
+                break
+        else:
+            worst = self.columns[int(np.argmax(change))]
+            raise SimulationError(f"initialization did not converge in "
+                                  f"{opt.init_max_iterations} sweeps (largest change in {worst})")
+        for n in self.order:
+            self._call(n, "exitInitializationMode", self.slaves[n].fmu.exitInitializationMode)
+        for n in self.order:
+            self._call(n, "outputs", self._collect, n)
+        return sweep
+
+    def step(self) -> None:
+        """Advance every FMU by one communication step."""
+        t, h = self.time, self.options.step
+        if self.options.algorithm == "gauss-seidel":
+            for n in self.order:
+                s = self.slaves[n]
+                self._call(n, "fmi2SetReal", self._feed, n)
+                self._call(n, "doStep", s.fmu.doStep, t, h)
+                self._call(n, "fmi2GetReal", self._collect, n)
+        else:
+            for n in self.order:
+                self._call(n, "fmi2SetReal", self._feed, n)
+            for n in self.order:
+                self._call(n, "doStep", self.slaves[n].fmu.doStep, t, h)
+            for n in self.order:
+                self._call(n, "fmi2GetReal", self._collect, n)
+        self.time = self.options.start_time + (round((t - self.options.start_time) / h) + 1) * h
+
+    def close(self) -> None:
+        """Terminate and free every FMU (safe to call more than once)."""
+        for s in self.slaves.values():
+            s.close()

@@ -1,0 +1,21 @@
+"""Reading results.csv back into the structured array a run returns."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def load_results(path: str | Path) -> np.ndarray:
+    """results.csv as a structured array (fields ``time`` and ``component.variable``)."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no results file")
+    with path.open() as f:
+        names = f.readline().strip().split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    out = np.empty(len(data), dtype=[(n, "f8") for n in names])
+    for i, n in enumerate(names):
+        out[n] = data[:, i]
+    return out

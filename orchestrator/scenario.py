@@ -1,0 +1,165 @@
+"""Scenarios: timed events that change the running system (libcosim's manipulators).
+
+An event sets a variable to a value at a time (``set``), holds a connected input at a value from a
+time on, overriding its connection (``hold``), or gives it back to its connection (``release``).
+``set`` on a connected input lasts one step (the connection writes it again); use ``hold`` there.
+Targets are inputs or tunable parameters; fixed parameters cannot change during a run.
+
+Scenario files are TOML (or JSON with the same structure)::
+
+    [[event]]
+    time = 35.0
+    variable = "aircraft.rudder_stuck_angle"
+    value = 0.0
+    unit = "deg"          # optional, converted to the variable's unit
+
+    [[event]]
+    time = 35.0
+    variable = "aircraft.rudder_stuck"
+    value = true
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from . import ssp
+
+ACTIONS = ("set", "hold", "release")
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be applied, stated in one line."""
+
+
+@dataclass
+class Event:
+    """One timed change of one variable."""
+
+    time: float
+    component: str
+    variable: str
+    action: str = "set"
+    value: object = None
+    unit: str | None = None
+    origin: str = "command line"
+
+    @property
+    def target(self) -> str:
+        """'component.variable'."""
+        return f"{self.component}.{self.variable}"
+
+
+def rudder_fault(time: float, angle_deg: float) -> list[Event]:
+    """The paper's fault: the rudder sticks at ``angle_deg`` from ``time`` on."""
+    origin = "--fault rudder-stuck"
+    return [Event(time, "aircraft", "rudder_stuck_angle", "set", math.radians(angle_deg), None,
+                  origin),
+            Event(time, "aircraft", "rudder_stuck", "set", True, None, origin)]
+
+
+def load(path: str | Path) -> list[Event]:
+    """Events of a TOML or JSON scenario file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise ScenarioError(f"{path}: cannot read scenario ({err.strerror})") from None
+    try:
+        data = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as err:
+        raise ScenarioError(f"{path}: not valid {path.suffix.lstrip('.').upper() or 'TOML'}: "
+                            f"{err}") from None
+    raw = data.get("event", data.get("events"))
+    if not isinstance(raw, list):
+        raise ScenarioError(f"{path}: expected a list of [[event]] tables")
+    events = []
+    for i, e in enumerate(raw, start=1):
+        where = f"{path}: event {i}"
+        if not isinstance(e, dict):
+            raise ScenarioError(f"{where}: not a table")
+        unknown = set(e) - {"time", "variable", "action", "value", "unit"}
+        if unknown:
+            raise ScenarioError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
+        try:
+            t = float(e["time"])
+            comp, _, var = str(e["variable"]).partition(".")
+        except (KeyError, TypeError, ValueError):
+            raise ScenarioError(f"{where}: needs 'time' (s) and 'variable' "
+                                "('component.variable')") from None
+        action = e.get("action", "set")
+        if action not in ACTIONS:
+            raise ScenarioError(f"{where}: action '{action}' is not one of {', '.join(ACTIONS)}")
+        if action != "release" and "value" not in e:
+            raise ScenarioError(f"{where}: '{action}' needs a 'value'")
+        if not var:
+            raise ScenarioError(f"{where}: variable '{e['variable']}' must be "
+                                "'component.variable'")
+        events.append(Event(t, comp, var, action, e.get("value"), e.get("unit"), where))
+    return events
+
+
+class ScenarioRunner:
+    """Applies events to a master at the communication points they fall on."""
+
+    def __init__(self, events: list[Event], master, units: dict[str, ssp.Unit]):
+        self.master = master
+        self.events = sorted(events, key=lambda e: e.time)
+        self.applied: list[tuple[float, Event]] = []
+        for e in self.events:
+            self._check(e, units)
+
+    def _check(self, e: Event, units: dict[str, ssp.Unit]) -> None:
+        slaves = self.master.slaves
+        where = f"{e.origin}: {e.target}"
+        if e.component not in slaves:
+            raise ScenarioError(f"{where}: no component '{e.component}' "
+                                f"(components: {', '.join(slaves)})")
+        v = slaves[e.component].variables.get(e.variable)
+        if v is None:
+            raise ScenarioError(f"{where}: no such variable in {e.component}")
+        connected = self.master.input_slot(e.component, e.variable) is not None
+        if v.causality != "input" and not (v.causality == "parameter"
+                                           and v.variability == "tunable"):
+            raise ScenarioError(f"{where}: is {v.variability or ''} {v.causality}; only inputs "
+                                "and tunable parameters change during a run")
+        if e.action in ("hold", "release") and not connected:
+            if e.action == "release":
+                raise ScenarioError(f"{where}: 'release' needs a connected input")
+            e.action = "set"  # an unconnected input keeps what it is set to
+        if e.action == "release":
+            return
+        try:
+            if v.type == "Real":
+                e.value = ssp.convert(float(e.value), e.unit, v.unit, units, where)
+            elif v.type == "Integer":
+                e.value = int(e.value)
+            elif v.type == "Boolean":
+                if not isinstance(e.value, bool | int):
+                    raise TypeError
+                e.value = bool(e.value)
+            else:
+                e.value = str(e.value)
+        except (TypeError, ValueError):
+            raise ScenarioError(f"{where}: value {e.value!r} is not a {v.type}") from None
+        if connected and v.type != "Real":
+            raise ScenarioError(f"{where}: only Real connected inputs can be held")
+
+    def apply(self, t: float, step: float) -> None:
+        """Apply the events due at communication point t (within half a step)."""
+        while self.events and self.events[0].time <= t + 0.5 * step:
+            e = self.events.pop(0)
+            connected = self.master.input_slot(e.component, e.variable) is not None
+            if e.action == "hold":
+                self.master.hold(e.component, e.variable, e.value)
+            elif e.action == "release":
+                self.master.hold(e.component, e.variable, None)
+            elif connected:
+                self.master.override_once(e.component, e.variable, e.value)
+            else:
+                self.master.slaves[e.component].set_value(e.variable, e.value)
+            self.applied.append((t, e))

@@ -1,0 +1,321 @@
+"""``simulate()``: the Python API under ``awes-cosim run``.
+
+It reads and checks a system structure, applies its parameter bindings, then the convenience
+options (wind, seed, AFTC, fault), then ``--set`` overrides, runs the master with the scenario's
+events, streams results.csv, and writes summary.json and the plots. Every exit path terminates
+and frees every FMU.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import scenario as scen
+from . import ssp
+from .build import BUILD_DIR, SSP_SOURCE, build_all
+from .master import Master, MasterOptions, Slave
+from .observers import CsvWriter, Observer, Progress, Recorder
+from .summary import distance_to_reference, summarize
+
+DEFAULT_VARIANT = "SystemStructure"
+
+
+class UsageError(ValueError):
+    """A bad option value, stated in one line."""
+
+
+@dataclass
+class RunOptions:
+    """Everything a run can be told; the defaults are the built-in reference scenario."""
+
+    structure: str | None = None  # .ssp or .ssd; None: the built variant below
+    variant: str = DEFAULT_VARIANT
+    stop_time: float | None = 70.0
+    step: float | None = None
+    algorithm: str | None = None
+    order: list[str] | None = None
+    wind: float | None = None
+    turbulence: float | None = None
+    seed: int | None = None
+    fault: str = "rudder-stuck"
+    fault_time: float = 35.0
+    fault_value_deg: float = 0.0
+    aftc: bool | None = None
+    overrides: list[str] = field(default_factory=list)
+    scenario_file: str | None = None
+    out_dir: str | None = None
+    plots: bool = True
+    progress: bool = True
+    reference: str | None = None
+    stop_on_ground: bool = True
+    debug: bool = False
+
+
+@dataclass
+class RunResult:
+    """What a run produced."""
+
+    results: np.ndarray
+    summary: dict
+    out_dir: Path | None
+    parameters: dict
+
+
+def _stale(target: Path) -> bool:
+    if not target.exists():
+        return True
+    newest = max(p.stat().st_mtime for folder in (Path(__file__).parent.parent / "fmus",
+                                                  SSP_SOURCE)
+                 for p in folder.rglob("*") if p.is_file() and "__pycache__" not in p.parts)
+    return target.stat().st_mtime < newest
+
+
+def resolve_structure(opt: RunOptions) -> Path:
+    """The structure file to run, building FMUs and archives first when they are missing."""
+    if opt.structure:
+        return Path(opt.structure)
+    target = BUILD_DIR / "ssp" / f"{opt.variant}.ssp"
+    if not (SSP_SOURCE / f"{opt.variant}.ssd").exists():
+        names = ", ".join(sorted(p.stem for p in SSP_SOURCE.glob("*.ssd")))
+        raise UsageError(f"--variant {opt.variant}: no such variant (available: {names})")
+    if _stale(target):
+        print("building FMUs and SSP archives (awes-cosim build) ...", flush=True)
+        build_all()
+    return target
+
+
+def parse_override(text: str) -> tuple[str, str, str]:
+    """'component.variable=value' -> (component, variable, value text)."""
+    name, sep, value = text.partition("=")
+    comp, dot, var = name.strip().partition(".")
+    if not sep or not dot or not var or not value.strip():
+        raise UsageError(f"--set {text!r}: expected component.parameter=value")
+    return comp, var, value.strip()
+
+
+def _typed(text: str, v, units: dict, where: str):
+    """Parse an override value for variable v; Real values may carry a unit suffix."""
+    try:
+        if v.type == "Real":
+            import re
+
+            m = re.fullmatch(r"([-+0-9.eE]+)\s*([A-Za-z/.0-9]*)", text)
+            if not m:
+                raise ValueError
+            unit = m.group(2) or None
+            return ssp.convert(float(m.group(1)), unit, v.unit, units, where)
+        if v.type == "Integer":
+            return int(text)
+        if v.type == "Boolean":
+            if text.lower() not in ("true", "false", "1", "0"):
+                raise ValueError
+            return text.lower() in ("true", "1")
+        return text
+    except ValueError:
+        raise UsageError(f"{where}: '{text}' is not a valid {v.type}") from None
+
+
+def assemble_parameters(structure: ssp.SystemStructure, slaves: dict[str, Slave],
+                        opt: RunOptions) -> dict[str, dict[str, object]]:
+    """Bound parameters, then convenience options, then --set overrides."""
+    params = {n: {k: p.value for k, p in c.parameters.items()}
+              for n, c in structure.components.items()}
+    convenience = []
+    if opt.wind is not None:
+        convenience.append(("wind", "mean_speed", opt.wind, "--wind"))
+    if opt.turbulence is not None:
+        convenience.append(("wind", "turbulence", opt.turbulence, "--turbulence"))
+    if opt.seed is not None:
+        convenience.append(("wind", "seed", int(opt.seed), "--seed"))
+    if opt.aftc is not None:
+        convenience.append(("controller", "aftc_enabled", bool(opt.aftc), "--no-aftc"))
+    for comp, var, value, flag in convenience:
+        if comp not in slaves or var not in slaves[comp].variables:
+            raise UsageError(f"{flag}: the system has no {comp}.{var}")
+        params[comp][var] = value
+    for text in opt.overrides:
+        comp, var, value = parse_override(text)
+        where = f"--set {text}"
+        if comp not in slaves:
+            raise UsageError(f"{where}: no component '{comp}' (components: {', '.join(slaves)})")
+        v = slaves[comp].variables.get(var)
+        if v is None:
+            raise UsageError(f"{where}: {comp} has no variable '{var}'")
+        if v.causality != "parameter" and v.causality != "input":
+            raise UsageError(f"{where}: {comp}.{var} is an {v.causality}, not a parameter")
+        params[comp][var] = _typed(value, v, structure.units, where)
+    return params
+
+
+def _param(params: dict, comp: str, name: str, slaves: dict[str, Slave], default=None):
+    if name in params.get(comp, {}):
+        return params[comp][name]
+    v = slaves.get(comp) and slaves[comp].variables.get(name)
+    if v is not None and v.start is not None:
+        return float(v.start) if v.type == "Real" else v.start
+    return default
+
+
+def _default_out() -> Path:
+    return Path("runs") / time.strftime("run-%Y%m%d-%H%M%S")
+
+
+def simulate(options: RunOptions | None = None, observers: list[Observer] | None = None,
+             **kwargs) -> RunResult:
+    """Run a system structure; keyword arguments override fields of :class:`RunOptions`."""
+    opt = options or RunOptions()
+    if kwargs:
+        opt = RunOptions(**{**asdict(opt), **kwargs})
+    if opt.fault not in ("rudder-stuck", "none"):
+        raise UsageError(f"--fault {opt.fault}: expected rudder-stuck or none")
+    path = resolve_structure(opt)
+    structure = ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"])
+    slaves: dict[str, Slave] = {}
+    master = None
+    out_dir = Path(opt.out_dir) if opt.out_dir else _default_out()
+    status = "failed"
+    recorder = Recorder()
+    wall0 = time.perf_counter()
+    sim_time = 0.0
+    events: list[scen.Event] = []
+    try:
+        for name, comp in structure.components.items():
+            slaves[name] = Slave(name, comp.path, debug=opt.debug)
+        ssp.check(structure, {n: s.md for n, s in slaves.items()})
+        params = assemble_parameters(structure, slaves, opt)
+        m = structure.master
+        mopt = MasterOptions(
+            step=opt.step or float(m.get("stepSize", 0.01)),
+            start_time=structure.start_time,
+            stop_time=opt.stop_time if opt.stop_time is not None else (
+                structure.stop_time or 70.0),
+            algorithm=opt.algorithm or m.get("algorithm", "gauss-seidel"),
+            order=opt.order or (m["order"].split() if "order" in m else None))
+        if mopt.stop_time <= mopt.start_time:
+            raise UsageError(f"--stop-time {mopt.stop_time}: must be after the start time")
+        if opt.order and sorted(opt.order) != sorted(slaves):
+            raise UsageError(f"--order must name every component once: {', '.join(slaves)}")
+        master = Master(structure, slaves, mopt)
+        if opt.fault == "rudder-stuck":
+            events += scen.rudder_fault(opt.fault_time, opt.fault_value_deg)
+        if opt.scenario_file:
+            events += scen.load(opt.scenario_file)
+        runner = scen.ScenarioRunner(events, master, structure.units)
+        master.initialize(params)
+        obs: list[Observer] = [CsvWriter(out_dir / "results.csv"), recorder]
+        if opt.progress:
+            obs.append(Progress())
+        obs += observers or []
+        for o in obs:
+            o.start(master.columns, mopt.start_time, mopt.stop_time)
+        try:
+            for o in obs:
+                o.update(master.time, master.values)
+            n_steps = int(round((mopt.stop_time - mopt.start_time) / mopt.step))
+            alt = master.columns.index("aircraft.altitude") if (
+                opt.stop_on_ground and "aircraft.altitude" in master.columns) else None
+            status = "completed"
+            for _ in range(n_steps):
+                runner.apply(master.time, mopt.step)
+                master.step()
+                for o in obs:
+                    o.update(master.time, master.values)
+                if alt is not None and master.values[alt] < 0.0:
+                    break  # ground contact: the flight is over
+        except KeyboardInterrupt:
+            status = "interrupted"
+        finally:
+            sim_time = master.time - mopt.start_time
+            for o in obs:
+                o.finish()
+    except Exception as err:
+        _write_failure(out_dir, str(err), sim_time, time.perf_counter() - wall0)
+        raise
+    finally:
+        wall = time.perf_counter() - wall0
+        if master is not None:
+            master.close()
+        else:
+            for s in slaves.values():
+                s.close()
+        structure.close()
+
+    res = recorder.result()
+    fault = ({"type": "rudder-stuck", "time_s": opt.fault_time, "value_deg": opt.fault_value_deg}
+             if opt.fault == "rudder-stuck" else None)
+    summary = {
+        "status": status,
+        "structure": str(path),
+        "sim_time_s": sim_time,
+        "wall_time_s": wall,
+        "real_time_factor": sim_time / wall if wall > 0 else None,
+        "wind_mean_mps": _param(params, "wind", "mean_speed", slaves),
+        "turbulence": _param(params, "wind", "turbulence", slaves),
+        "seed": _param(params, "wind", "seed", slaves),
+        "fault": fault,
+        "aftc_enabled": bool(_param(params, "controller", "aftc_enabled", slaves, True)),
+        "algorithm": mopt.algorithm,
+        "step_s": mopt.step,
+        "order": master.order,
+        "ground_contact_time_s": (float(res["time"][-1]) if len(res) and
+                                  res["aircraft.altitude"][-1] < 0.0 else None),
+        "scenario": [{"time_s": t, "variable": e.target, "action": e.action,
+                      "value": e.value} for t, e in runner.applied],
+        "fmu_wall_time_s": {n: s.wall for n, s in slaves.items()},
+    }
+    summary.update(summarize(
+        res, radius=float(_param(params, "controller", "radius", slaves, math.nan)),
+        h_min=float(_param(params, "controller", "h_min", slaves, math.nan)),
+        force_ref=float(_param(params, "controller", "force_ref", slaves, math.nan)),
+        fault=fault))
+    if opt.reference:
+        summary.update(reference_distances(res, Path(opt.reference), fault, summary))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
+    if opt.plots and len(res) > 1:
+        from .plots import plot_run
+
+        plot_run(res, summary, out_dir)
+    return RunResult(res, summary, out_dir, params)
+
+
+def _write_failure(out_dir: Path, error: str, sim_time: float, wall: float) -> None:
+    """summary.json of a run that failed (results.csv holds what was computed)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "summary.json").write_text(json.dumps(
+        {"status": "failed", "error": error, "sim_time_s": sim_time, "wall_time_s": wall},
+        indent=2) + "\n")
+
+
+def reference_distances(res: np.ndarray, ref_dir: Path, fault: dict | None,
+                        summary: dict) -> dict:
+    """avg/max distance to a reference run over one of its loop periods from the fault."""
+    from .results import load_results
+
+    ref = load_results(ref_dir / "results.csv")
+    ref_summary = json.loads((ref_dir / "summary.json").read_text())
+    period = ref_summary.get("loop_period_s")
+    if period is None:
+        raise UsageError(f"--reference {ref_dir}: the reference run has no loop period")
+    t0 = fault["time_s"] if fault else float(res["time"][0])
+    avg, mx = distance_to_reference(res, ref, t0, period)
+    return {"reference": str(ref_dir), "avg_distance_to_reference_m": avg,
+            "max_distance_to_reference_m": mx, "reference_window_s": [t0, t0 + period]}
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x

@@ -1,0 +1,469 @@
+"""System structure: read an .ssp or .ssd (SSP 1.0) and validate it, first against the schema,
+then for meaning against the FMUs it names.
+
+Meaning checks: every connector exists in its FMU with the right causality, type and unit; every
+connection joins an output to an input of the same type with compatible units; no input is driven by
+two sources; every input is connected or has a start value; every bound parameter is a parameter of
+its FMU, of the right type, in a unit convertible to the FMU's. Errors raise
+:class:`SystemStructureError` whose message is one line naming the file, the line, the element and
+the variable.
+
+Units: a value may be given in any unit of the SSD's or SSV's ``Units`` (for example deg or rpm);
+it is converted to the FMU variable's unit through their base-unit factors (SSP 1.0, 5.3.3).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import tempfile
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from lxml import etree
+
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+}
+MASTER_ANNOTATION = "org.awes-cosim.master"
+TYPES = ("Real", "Integer", "Boolean", "String")
+_BASE = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+
+
+class SystemStructureError(ValueError):
+    """A problem in a system structure or parameter set, stated in one line."""
+
+
+@dataclass(frozen=True)
+class Unit:
+    """A unit by its SI base-unit exponents, factor and offset (value_SI = factor * v + offset)."""
+
+    name: str
+    exponents: tuple[int, ...]
+    factor: float = 1.0
+    offset: float = 0.0
+
+
+def unit_from_element(el) -> Unit:
+    """Unit from an ssc:Unit or FMI Unit element with a BaseUnit child."""
+    base = el.find("ssc:BaseUnit", NS)
+    if base is None:
+        base = el.find("BaseUnit")
+    attrs = base.attrib if base is not None else {}
+    return Unit(el.get("name"), tuple(int(attrs.get(b, 0)) for b in _BASE),
+                float(attrs.get("factor", 1.0)), float(attrs.get("offset", 0.0)))
+
+
+@dataclass
+class Parameter:
+    """One parameter value as written in a parameter set."""
+
+    name: str
+    type: str
+    value: object
+    unit: str | None
+    origin: str  # "file:line"
+
+
+@dataclass
+class Connector:
+    """A component connector."""
+
+    name: str
+    kind: str
+    type: str | None
+    unit: str | None
+    line: int
+
+
+@dataclass
+class Component:
+    """One FMU instance of the system."""
+
+    name: str
+    source: str
+    path: Path | None
+    line: int
+    connectors: dict[str, Connector] = field(default_factory=dict)
+    parameters: dict[str, Parameter] = field(default_factory=dict)
+
+
+@dataclass
+class Connection:
+    """A signal from an output connector to an input connector."""
+
+    start: tuple[str, str]
+    end: tuple[str, str]
+    factor: float
+    offset: float
+    line: int
+
+
+@dataclass
+class SystemStructure:
+    """A parsed system structure; ``workdir`` holds extracted archive contents, if any."""
+
+    name: str
+    source: Path
+    components: dict[str, Component]
+    connections: list[Connection]
+    units: dict[str, Unit]
+    start_time: float = 0.0
+    stop_time: float | None = None
+    master: dict[str, str] = field(default_factory=dict)
+    workdir: Path | None = None
+
+    def close(self) -> None:
+        """Remove files extracted from an archive."""
+        if self.workdir is not None:
+            shutil.rmtree(self.workdir, ignore_errors=True)
+            self.workdir = None
+
+    def __enter__(self) -> SystemStructure:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+# ----------------------------------------------------------------------------- reading
+
+def _schema(name: str) -> etree.XMLSchema:
+    import fmpy.ssp
+
+    return etree.XMLSchema(file=os.path.join(os.path.dirname(fmpy.ssp.__file__), "schema",
+                                             name))
+
+
+def _parse(data: bytes, label: str, schema: str) -> etree._Element:
+    try:
+        root = etree.fromstring(data, etree.XMLParser(remove_blank_text=True))
+    except etree.XMLSyntaxError as err:
+        raise SystemStructureError(f"{label}:{err.lineno}: not well-formed XML: {err.msg}") from None
+    xsd = _schema(schema)
+    if not xsd.validate(root):
+        e = xsd.error_log[0]
+        raise SystemStructureError(f"{label}:{e.line}: schema violation: {e.message}")
+    return root
+
+
+def _value(el, label: str) -> tuple[str, object, str | None]:
+    for t in TYPES:
+        v = el.find(f"ssv:{t}", NS)
+        if v is not None:
+            raw = v.get("value")
+            try:
+                if t == "Real":
+                    value = float(raw)
+                elif t == "Integer":
+                    value = int(raw)
+                elif t == "Boolean":
+                    if raw not in ("true", "false", "1", "0"):
+                        raise ValueError(raw)
+                    value = raw in ("true", "1")
+                else:
+                    value = raw
+            except (TypeError, ValueError):
+                raise SystemStructureError(
+                    f"{label}:{v.sourceline}: parameter '{el.get('name')}': '{raw}' is not a "
+                    f"valid {t}") from None
+            return t, value, v.get("unit")
+    raise SystemStructureError(f"{label}:{el.sourceline}: parameter '{el.get('name')}' has no "
+                               "supported value (Real, Integer, Boolean, String)")
+
+
+def _parameter_set(root, label: str, units: dict[str, Unit]) -> list[Parameter]:
+    for u in root.findall("ssv:Units/ssc:Unit", NS):
+        units.setdefault(u.get("name"), unit_from_element(u))
+    out = []
+    for p in root.findall("ssv:Parameters/ssv:Parameter", NS):
+        t, value, unit = _value(p, label)
+        out.append(Parameter(p.get("name"), t, value, unit, f"{label}:{p.sourceline}"))
+    return out
+
+
+class _Files:
+    """Access to the files an .ssd references, from a folder or an .ssp archive."""
+
+    def __init__(self, source: Path, fmu_dirs: list[Path]):
+        self.source = source
+        self.fmu_dirs = fmu_dirs
+        self.archive = zipfile.ZipFile(source) if source.suffix.lower() == ".ssp" else None
+        self.workdir: Path | None = None
+
+    def label(self, ref: str) -> str:
+        return f"{self.source}!/{ref}" if self.archive else str(self.source.parent / ref)
+
+    def read(self, ref: str, context: str) -> bytes:
+        if self.archive:
+            try:
+                return self.archive.read(ref)
+            except KeyError:
+                raise SystemStructureError(f"{context}: '{ref}' is not in {self.source}") from None
+        path = self.source.parent / ref
+        if not path.exists():
+            raise SystemStructureError(f"{context}: file '{ref}' not found ({path})")
+        return path.read_bytes()
+
+    def fmu(self, ref: str, context: str) -> Path:
+        if self.archive:
+            if self.workdir is None:
+                self.workdir = Path(tempfile.mkdtemp(prefix="awes_ssp_"))
+            try:
+                return Path(self.archive.extract(ref, self.workdir))
+            except KeyError:
+                raise SystemStructureError(f"{context}: '{ref}' is not in {self.source}") from None
+        candidates = [self.source.parent / ref] + [d / Path(ref).name for d in self.fmu_dirs]
+        for c in candidates:
+            if c.exists():
+                return c
+        looked = ", ".join(str(c) for c in candidates)
+        raise SystemStructureError(f"{context}: FMU '{ref}' not found (looked in {looked}; "
+                                   "run `awes-cosim build`)")
+
+
+def read(path: str | os.PathLike, fmu_dirs: list[Path] | None = None) -> SystemStructure:
+    """Read and schema-validate an .ssp archive or an .ssd file.
+
+    FMUs of an .ssd are looked up relative to it, then by file name in ``fmu_dirs``.
+    """
+    source = Path(path)
+    if not source.exists():
+        raise SystemStructureError(f"{source}: no such file")
+    try:
+        files = _Files(source, fmu_dirs or [])
+    except zipfile.BadZipFile:
+        raise SystemStructureError(f"{source}: not a valid .ssp (zip) archive") from None
+    try:
+        if files.archive:
+            label = f"{source}!/SystemStructure.ssd"
+            data = files.read("SystemStructure.ssd", str(source))
+        else:
+            label, data = str(source), source.read_bytes()
+        root = _parse(data, label, "SystemStructureDescription.xsd")
+        structure = _structure(root, label, files)
+        structure.workdir = files.workdir
+        return structure
+    except BaseException:
+        if files.workdir is not None:
+            shutil.rmtree(files.workdir, ignore_errors=True)
+        raise
+    finally:
+        if files.archive:
+            files.archive.close()
+
+
+def _structure(root, label: str, files: _Files) -> SystemStructure:
+    units = {u.get("name"): unit_from_element(u) for u in root.findall("ssd:Units/ssc:Unit", NS)}
+    system = root.find("ssd:System", NS)
+    if system.find("ssd:Elements/ssd:System", NS) is not None:
+        raise SystemStructureError(f"{label}: nested systems are not supported")
+    components: dict[str, Component] = {}
+    for c in system.findall("ssd:Elements/ssd:Component", NS):
+        name = c.get("name")
+        if name in components:
+            raise SystemStructureError(f"{label}:{c.sourceline}: component '{name}' defined twice")
+        ctype = c.get("type", "application/x-fmu-sharedlibrary")
+        if ctype != "application/x-fmu-sharedlibrary":
+            raise SystemStructureError(f"{label}:{c.sourceline}: component '{name}': type "
+                                       f"'{ctype}' is not supported (FMUs only)")
+        ctx = f"{label}:{c.sourceline}: component '{name}'"
+        comp = Component(name, c.get("source"), files.fmu(c.get("source"), ctx), c.sourceline)
+        for k in c.findall("ssd:Connectors/ssd:Connector", NS):
+            typed = next((k.find(f"ssc:{t}", NS) for t in TYPES
+                          if k.find(f"ssc:{t}", NS) is not None), None)
+            comp.connectors[k.get("name")] = Connector(
+                k.get("name"), k.get("kind"), None if typed is None else etree.QName(typed).localname,
+                None if typed is None else typed.get("unit"), k.sourceline)
+        for p in _bindings(c, label, files, units):
+            comp.parameters[p.name] = p
+        components[name] = comp
+    for p in _bindings(system, label, files, units):
+        comp_name, _, var = p.name.partition(".")
+        if comp_name not in components or not var:
+            raise SystemStructureError(f"{p.origin}: system parameter '{p.name}' must be "
+                                       "'component.parameter' of a component of the system")
+        p.name = var
+        components[comp_name].parameters[var] = p
+
+    connections = []
+    for c in system.findall("ssd:Connections/ssd:Connection", NS):
+        lt = c.find("ssc:LinearTransformation", NS)
+        if c.find("ssc:BooleanMappingTransformation", NS) is not None or \
+                c.find("ssc:IntegerMappingTransformation", NS) is not None:
+            raise SystemStructureError(f"{label}:{c.sourceline}: only linear transformations "
+                                       "are supported on connections")
+        start, end = (c.get("startElement"), c.get("startConnector")), (c.get("endElement"),
+                                                                      c.get("endConnector"))
+        if None in start or None in end:
+            raise SystemStructureError(f"{label}:{c.sourceline}: connections to the system's "
+                                       "own connectors are not supported")
+        connections.append(Connection(start, end,
+                                       float(lt.get("factor", 1.0)) if lt is not None else 1.0,
+                                       float(lt.get("offset", 0.0)) if lt is not None else 0.0,
+                                       c.sourceline))
+    exp = root.find("ssd:DefaultExperiment", NS)
+    start_time, stop_time, master = 0.0, None, {}
+    if exp is not None:
+        start_time = float(exp.get("startTime", 0.0))
+        stop_time = float(exp.get("stopTime")) if exp.get("stopTime") else None
+        for a in exp.findall("ssd:Annotations/ssc:Annotation", NS):
+            if a.get("type") == MASTER_ANNOTATION:
+                for child in a:
+                    master.update(child.attrib)
+    return SystemStructure(root.get("name"), files.source, components, connections, units,
+                           start_time, stop_time, master)
+
+
+def _bindings(element, label: str, files: _Files, units: dict[str, Unit]) -> list[Parameter]:
+    out: list[Parameter] = []
+    for b in element.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+        if b.find("ssd:ParameterMapping", NS) is not None:
+            raise SystemStructureError(f"{label}:{b.sourceline}: parameter mappings are not "
+                                       "supported; give the names of the FMU's parameters")
+        found: list[Parameter] = []
+        src = b.get("source")
+        if src:
+            ref_label = files.label(src)
+            root = _parse(files.read(src, f"{label}:{b.sourceline}"), ref_label,
+                          "SystemStructureParameterValues.xsd")
+            found.extend(_parameter_set(root, ref_label, units))
+        for ps in b.findall("ssd:ParameterValues/ssv:ParameterSet", NS):
+            found.extend(_parameter_set(ps, label, units))
+        prefix = b.get("prefix", "")
+        for p in found:
+            if prefix and p.name.startswith(prefix):
+                p.name = p.name[len(prefix):]
+        out.extend(found)
+    return out
+
+
+def referenced_files(ssd: Path) -> list[str]:
+    """Relative paths of the FMUs and parameter sets an .ssd file references."""
+    root = etree.parse(str(ssd)).getroot()
+    refs = [c.get("source") for c in root.iter(f"{{{NS['ssd']}}}Component")]
+    refs += [b.get("source") for b in root.iter(f"{{{NS['ssd']}}}ParameterBinding")
+             if b.get("source")]
+    return list(dict.fromkeys(refs))
+
+
+# ----------------------------------------------------------------------------- meaning
+
+def convert(value: float, from_unit: str | None, to_unit: str | None, units: dict[str, Unit],
+            context: str) -> float:
+    """Convert a value between units; no unit means the variable's own unit."""
+    if from_unit is None or to_unit is None or from_unit == to_unit:
+        return value
+    a, b = units.get(from_unit), units.get(to_unit)
+    if a is None or b is None:
+        missing = from_unit if a is None else to_unit
+        raise SystemStructureError(f"{context}: unit '{missing}' is not defined")
+    if a.exponents != b.exponents:
+        raise SystemStructureError(f"{context}: unit '{from_unit}' cannot be converted to "
+                                   f"'{to_unit}'")
+    si = a.factor * value + a.offset
+    return (si - b.offset) / b.factor
+
+
+def fmu_units(model_description) -> dict[str, Unit]:
+    """Units declared in an FMU's model description (fmpy objects)."""
+    out = {}
+    for u in model_description.unitDefinitions:
+        bu = u.baseUnit
+        exps = tuple(int(getattr(bu, k, 0) or 0) for k in _BASE) if bu else (0,) * len(_BASE)
+        out[u.name] = Unit(u.name, exps, float(getattr(bu, "factor", 1.0) or 1.0) if bu else 1.0,
+                           float(getattr(bu, "offset", 0.0) or 0.0) if bu else 0.0)
+    return out
+
+
+def check(structure: SystemStructure, descriptions: dict) -> None:
+    """Validate the meaning of a structure against its FMUs' model descriptions."""
+    label = str(structure.source)
+    variables = {name: {v.name: v for v in md.modelVariables}
+                 for name, md in descriptions.items()}
+    units = dict(structure.units)
+    for md in descriptions.values():
+        for name, u in fmu_units(md).items():
+            units.setdefault(name, u)
+    for comp in structure.components.values():
+        fmu_vars = variables[comp.name]
+        for k in comp.connectors.values():
+            where = f"{label}:{k.line}: connector '{comp.name}.{k.name}'"
+            v = fmu_vars.get(k.name)
+            if v is None:
+                raise SystemStructureError(f"{where}: no such variable in {comp.source}")
+            if k.kind in ("input", "output", "parameter") and v.causality != k.kind:
+                raise SystemStructureError(f"{where}: declared {k.kind} but the FMU's variable "
+                                           f"is {v.causality}")
+            if k.type and k.type != v.type:
+                raise SystemStructureError(f"{where}: type {k.type} but the FMU's variable is "
+                                           f"{v.type}")
+            if k.unit and v.unit and k.unit != v.unit:
+                convert(1.0, k.unit, v.unit, units, where)
+        for p in comp.parameters.values():
+            where = f"{p.origin}: parameter '{comp.name}.{p.name}'"
+            v = fmu_vars.get(p.name)
+            if v is None:
+                raise SystemStructureError(f"{where}: no such variable in {comp.source}")
+            if v.causality not in ("parameter", "input") or v.variability == "constant":
+                raise SystemStructureError(f"{where}: the FMU's variable is {v.causality}, "
+                                           "not a parameter")
+            if p.type != v.type and not (p.type == "Integer" and v.type == "Real"):
+                raise SystemStructureError(f"{where}: {p.type} value for a {v.type} variable")
+            if p.type in ("Real", "Integer") and v.type == "Real":
+                p.value = convert(float(p.value), p.unit, v.unit, units, where)
+                p.unit = v.unit
+                if not math.isfinite(p.value):
+                    raise SystemStructureError(f"{where}: value is not finite")
+
+    drivers: dict[tuple[str, str], Connection] = {}
+    for c in structure.connections:
+        where = f"{label}:{c.line}: connection {'.'.join(c.start)} -> {'.'.join(c.end)}"
+        for (comp_name, conn_name), role in ((c.start, "output"), (c.end, "input")):
+            comp = structure.components.get(comp_name)
+            if comp is None:
+                raise SystemStructureError(f"{where}: no component '{comp_name}'")
+            if conn_name not in comp.connectors:
+                raise SystemStructureError(f"{where}: '{comp_name}' has no connector "
+                                           f"'{conn_name}'")
+            v = variables[comp_name][conn_name]
+            if v.causality != role:
+                raise SystemStructureError(f"{where}: '{comp_name}.{conn_name}' is "
+                                           f"{v.causality}, expected {role}")
+        src = variables[c.start[0]][c.start[1]]
+        dst = variables[c.end[0]][c.end[1]]
+        if src.type != dst.type:
+            raise SystemStructureError(f"{where}: {src.type} output to {dst.type} input")
+        if src.type != "Real":
+            raise SystemStructureError(f"{where}: only Real connections are supported")
+        if src.unit and dst.unit and src.unit != dst.unit:
+            convert(1.0, src.unit, dst.unit, units, where)
+        if c.end in drivers:
+            first = drivers[c.end]
+            raise SystemStructureError(f"{where}: input '{'.'.join(c.end)}' is already driven "
+                                       f"by {'.'.join(first.start)} (line {first.line})")
+        drivers[c.end] = c
+    for comp in structure.components.values():
+        for v in descriptions[comp.name].modelVariables:
+            if v.causality == "input" and (comp.name, v.name) not in drivers and v.start is None \
+                    and v.name not in comp.parameters:
+                raise SystemStructureError(f"{label}:{comp.line}: input '{comp.name}.{v.name}' "
+                                           "is neither connected nor has a start value")
+    structure.units = units
+
+
+def connection_factor(c: Connection, descriptions: dict, units: dict[str, Unit]) -> tuple[
+        float, float]:
+    """Overall (factor, offset) of a connection, its transformation and unit conversion."""
+    src = next(v for v in descriptions[c.start[0]].modelVariables if v.name == c.start[1])
+    dst = next(v for v in descriptions[c.end[0]].modelVariables if v.name == c.end[1])
+    f, o = c.factor, c.offset
+    if src.unit and dst.unit and src.unit != dst.unit:
+        a, b = units[src.unit], units[dst.unit]
+        # y_dst = ((a.f (f x + o) + a.o) - b.o) / b.f
+        f, o = a.factor * f / b.factor, (a.factor * o + a.offset - b.offset) / b.factor
+    return f, o
