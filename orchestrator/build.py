@@ -100,8 +100,9 @@ def _digest(folder: Path) -> str:
     return h.hexdigest()[:10]
 
 
-def build_fmu(spec: FmuSpec, dest: Path, cache_dir: Path | None = None) -> Path:
-    """Build one FMU into ``dest`` and return its path."""
+def build_fmu(spec: FmuSpec, dest: Path, cache_dir: Path | None = None,
+              source: Path = FMU_SOURCE) -> Path:
+    """Build one FMU into ``dest`` from the ``fmus`` package at ``source``; returns its path."""
     from pythonfmu.builder import FmuBuilder
 
     cache_dir = cache_dir or BUILD_DIR / "cache"
@@ -110,9 +111,9 @@ def build_fmu(spec: FmuSpec, dest: Path, cache_dir: Path | None = None) -> Path:
         stage = Path(tmp)
         pkg = stage / "awes_fmus"
         pkg.mkdir()
-        shutil.copy2(FMU_SOURCE / "__init__.py", pkg / "__init__.py")
-        shutil.copytree(FMU_SOURCE / "common", pkg / "common", ignore=_ignore)
-        shutil.copytree(FMU_SOURCE / spec.package, pkg / spec.package, ignore=_ignore)
+        shutil.copy2(source / "__init__.py", pkg / "__init__.py")
+        shutil.copytree(source / "common", pkg / "common", ignore=_ignore)
+        shutil.copytree(source / spec.package, pkg / spec.package, ignore=_ignore)
         if spec.rotor_tables:
             shutil.copy2(rotor_table_file(cache_dir), pkg / "common" / "data" / "rotor_tables.npz")
         tag = _digest(pkg)

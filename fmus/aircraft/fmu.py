@@ -3,17 +3,12 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
-
 from ..common import quaternion as quat
 from ..common.aero import AeroData
 from ..common.fmu_base import AwesSlave
 from ..common.parameters import declare_airframe_parameters, declare_rotor_parameters, rotor_params
 from ..common.rotor import RotorLayout, RotorSet, load_or_build
 from .model import AircraftModel, AircraftParams, Detail, Inputs, initial_state
-
-TABLE_FILE = Path(__file__).resolve().parent.parent / "common" / "data" / "rotor_tables.npz"
-
 
 class Aircraft(AwesSlave):
     """Section 2.2-2.3 aircraft; the rudder can stick at a given angle (actuator fault)."""
@@ -102,9 +97,11 @@ class Aircraft(AwesSlave):
             servo_rate=self.servo_rate, aileron_limit=self.aileron_limit,
             elevator_limit=self.elevator_limit, rudder_limit=self.rudder_limit,
             motor_tau=self.motor_tau, motor_max=self.motor_max)
-        aero = self.cached(("aero", self.aero_data), lambda: AeroData.load(self.aero_data))
+        data = self.data_dir()
+        aero = self.cached(("aero", self.aero_data), lambda: AeroData.load(self.aero_data, data))
         rp = rotor_params(self)
-        tables = self.cached(("rotor", rp), lambda: load_or_build(TABLE_FILE, rp))
+        tables = self.cached(("rotor", rp),
+                             lambda: load_or_build(data / "rotor_tables.npz", rp))
         rotors = RotorSet(tables, RotorLayout(self.x_p, self.y_p))
         self.model = AircraftModel(params, aero, rotors)
         attitude = quat.from_euler(self.initial_roll, self.initial_pitch, self.initial_yaw)

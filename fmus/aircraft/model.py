@@ -54,7 +54,6 @@ class AircraftParams:
     rudder_limit: float = math.radians(25.0)
     motor_tau: float = 0.05  # s, rotor speed lag (motor and speed controller)
     motor_max: float = 5000.0 * 2.0 * math.pi / 60.0  # rad/s, Omega_M,max
-    quat_stabilization: float = 10.0  # 1/s, pulls |q| back to 1 (no projection step needed)
     constants: tuple[float, ...] = field(init=False)
 
     def __post_init__(self):
@@ -171,12 +170,13 @@ class AircraftModel:
         dV = (fy + ft[1]) / m + gy - U * rr + W * pr
         dW = (fz + ft[2]) / m + gz - V * pr + U * qr
 
+        # quaternion kinematics of section 2.3; RK4 keeps |q| = 1 to ~1e-9 over 600 s of
+        # tumbling (tests/test_aircraft.py), so no renormalisation is applied
         q0, q1, q2, q3 = q
-        corr = P.quat_stabilization * (1.0 - (q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3))
-        dq0 = 0.5 * (-q1 * pr - q2 * qr - q3 * rr) + corr * q0
-        dq1 = 0.5 * (q0 * pr - q3 * qr + q2 * rr) + corr * q1
-        dq2 = 0.5 * (q3 * pr + q0 * qr - q1 * rr) + corr * q2
-        dq3 = 0.5 * (-q2 * pr + q1 * qr + q0 * rr) + corr * q3
+        dq0 = 0.5 * (-q1 * pr - q2 * qr - q3 * rr)
+        dq1 = 0.5 * (q0 * pr - q3 * qr + q2 * rr)
+        dq2 = 0.5 * (q3 * pr + q0 * qr - q1 * rr)
+        dq3 = 0.5 * (-q2 * pr + q1 * qr + q0 * rr)
 
         dp, dq, dr = angular_acceleration(P.constants, pr, qr, rr, mx, my, mz)
         vel_A = quat.rotate(q, (U, V, W))

@@ -27,10 +27,10 @@ class AeroDataError(ValueError):
     """An aerodynamic data file that cannot be used; the message names the file and entry."""
 
 
-def resolve(name: str) -> Path:
-    """Path of a data file: absolute, or relative to the bundled data folder."""
+def resolve(name: str, base: Path | None = None) -> Path:
+    """Path of a data file: absolute, or relative to ``base`` (default: the bundled data)."""
     path = Path(name)
-    return path if path.is_absolute() else DATA_DIR / path
+    return path if path.is_absolute() else (base or DATA_DIR) / path
 
 
 class AeroData:
@@ -69,9 +69,9 @@ class AeroData:
         self._deriv = {k: table(k, v) for k, v in deriv.items()}
 
     @classmethod
-    def load(cls, name: str = DEFAULT_FILE) -> AeroData:
-        """Read a data file (absolute path, or name in the bundled data folder)."""
-        path = resolve(name)
+    def load(cls, name: str = DEFAULT_FILE, base: Path | None = None) -> AeroData:
+        """Read a data file (absolute path, or a name in ``base``, default the bundled data)."""
+        path = resolve(name, base)
         try:
             data = json.loads(path.read_text())
         except FileNotFoundError:

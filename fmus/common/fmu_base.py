@@ -61,6 +61,18 @@ class AwesSlave(Fmi2Slave):
             _KEPT_DICTS.append(vars(module))
         self._check_origin()
 
+    def data_dir(self) -> Path:
+        """Folder of the shared data files: in this instance's resources when built.
+
+        pythonfmu keeps the code of the first extraction of an FMU in the interpreter; a later
+        extraction (another simulate_fmu call, say) must read data from its own folder.
+        """
+        if self.resources:
+            bundled = Path(self.resources) / "awes_fmus" / "common" / "data"
+            if bundled.exists():
+                return bundled
+        return Path(__file__).resolve().parent / "data"
+
     def cached(self, key, factory):
         """factory() once per key: data files and tables survive re-setups in init mode."""
         if key not in self._cache:
@@ -74,6 +86,8 @@ class AwesSlave(Fmi2Slave):
         if not self.resources or not loaded:
             return
         own = Path(self.resources) / Path(loaded).name
+        if not Path(loaded).exists():
+            return  # loaded from an earlier extraction of an FMU with the same (hashed) name
         if not own.exists() or own.read_bytes() != Path(loaded).read_bytes():
             raise RuntimeError(
                 f"FMU '{self.instance_name}': its entry module {type(self).__module__} is "

@@ -150,23 +150,30 @@ def hub_velocities(v_rel: tuple[float, float, float], rates: tuple[float, float,
 
 # --------------------------------------------------------------------------- lookup tables
 
+def _axis(*parts) -> tuple[float, ...]:
+    return tuple(sorted({round(float(v), 9) for part in parts for v in part}))
+
+
 @dataclass(frozen=True)
 class TableGrid:
-    """Uniform grids of the five table inputs: (start, stop, count) each, SI units.
+    """Grid vectors of the five table inputs (SI units).
 
     v_Px and v_Py enter eqs (2)-(5) only squared, so their grids start at 0 and the lookup uses
-    their magnitudes.
+    their magnitudes. Near hover the induced velocity (2-12 m/s) is comparable to the flow, so
+    the grids are finer below 10 m/s; measured against a direct solve (tests/test_aircraft.py)
+    the tables are within 1 % of the thrust for |T| > 10 N between 1000 and 5000 rpm.
     """
 
-    vx: tuple[float, float, int] = (0.0, 70.0, 29)
-    vy: tuple[float, float, int] = (0.0, 20.0, 9)
-    vz: tuple[float, float, int] = (-30.0, 30.0, 31)
-    omega: tuple[float, float, int] = (0.0, 5500.0 * RPM, 67)
-    h: tuple[float, float, int] = (0.0, 1000.0, 3)
+    vx: tuple[float, ...] = _axis(np.arange(0.0, 3.01, 0.5), (4, 5, 6, 7, 8, 10),
+                                  np.arange(12.5, 70.01, 2.5))
+    vy: tuple[float, ...] = _axis((0, 0.5, 1, 1.5, 2, 3, 4, 5, 6, 8, 10, 12.5, 15, 17.5, 20),)
+    vz: tuple[float, ...] = _axis(np.arange(-30.0, 30.01, 2.0), (-1, 1, 3, 5))
+    omega: tuple[float, ...] = _axis(np.linspace(0.0, 5500.0 * RPM, 67))
+    h: tuple[float, ...] = (0.0, 500.0, 1000.0)
 
     def axes(self) -> list[np.ndarray]:
         """The five grid vectors."""
-        return [np.linspace(*g) for g in (self.vx, self.vy, self.vz, self.omega, self.h)]
+        return [np.array(g) for g in (self.vx, self.vy, self.vz, self.omega, self.h)]
 
 
 class RotorTables:
@@ -179,12 +186,11 @@ class RotorTables:
                  params: RotorParams):
         self.grid = grid
         self.params = params
-        axes = grid.axes()
-        self._lo = np.array([a[0] for a in axes])
-        self._step = np.array([a[1] - a[0] for a in axes])
-        self._top = np.array([len(a) - 1 for a in axes], float) - 1e-9
+        self._axes = grid.axes()
         self.thrust = np.ascontiguousarray(thrust, dtype=float)
         self.induced = np.ascontiguousarray(induced, dtype=float)
+        if self.thrust.shape != tuple(len(a) for a in self._axes):
+            raise ValueError("rotor table shape does not match its grid")
         strides = np.array(self.thrust.strides) // self.thrust.itemsize
         corners = np.array(list(itertools.product((0, 1), repeat=5)))
         self._strides = strides
@@ -195,16 +201,16 @@ class RotorTables:
     def lookup(self, v_p: np.ndarray, omega: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
         """(T, v_i) for hub velocities v_p (n, 3), speeds omega (n,), altitude h."""
         n = len(omega)
-        x = np.empty((n, 5))
-        x[:, 0] = np.abs(v_p[:, 0])
-        x[:, 1] = np.abs(v_p[:, 1])
-        x[:, 2] = v_p[:, 2]
-        x[:, 3] = omega
-        x[:, 4] = h
-        x = np.clip((x - self._lo) / self._step, 0.0, self._top)
-        base = np.floor(x)
-        frac = x - base
-        idx = base.astype(np.int64) @ self._strides
+        query = (np.abs(v_p[:, 0]), np.abs(v_p[:, 1]), v_p[:, 2], np.asarray(omega, float),
+                 np.full(n, float(h)))
+        base = np.empty((n, 5), dtype=np.int64)
+        frac = np.empty((n, 5))
+        for d, (a, x) in enumerate(zip(self._axes, query, strict=True)):
+            x = np.clip(x, a[0], a[-1])
+            i = np.clip(np.searchsorted(a, x, side="right") - 1, 0, len(a) - 2)
+            base[:, d] = i
+            frac[:, d] = (x - a[i]) / (a[i + 1] - a[i])
+        idx = base @ self._strides
         weights = np.where(self._corner_mask[None, :, :], frac[:, None, :],
                            1.0 - frac[:, None, :]).prod(axis=2)
         values = self._flat[idx[:, None] + self._offsets[None, :]]  # (n, 32, 2)
@@ -215,22 +221,20 @@ class RotorTables:
         """Write the tables and the parameters they were solved for to an .npz file."""
         np.savez_compressed(
             path, thrust=self.thrust.astype(np.float32), induced=self.induced.astype(np.float32),
-            grid=np.array([list(g) for g in (self.grid.vx, self.grid.vy, self.grid.vz,
-                                              self.grid.omega, self.grid.h)]),
+            **{f"axis_{k}": np.array(getattr(self.grid, k)) for k in _AXES},
             params=np.array([asdict(self.params)[k] for k in _PARAM_KEYS]))
 
     @classmethod
     def load(cls, path: Path) -> RotorTables:
         """Read tables written by :meth:`save`."""
         with np.load(path) as data:
-            g = [tuple(row) for row in data["grid"]]
-            grid = TableGrid(*[(float(a), float(b), int(c)) for a, b, c in g])
-            params = RotorParams(**dict(zip(_PARAM_KEYS, (float(v) for v in data["params"]),
-                                            strict=True)))
-            params = RotorParams(**{**asdict(params), "blades": int(params.blades)})
-            return cls(grid, data["thrust"], data["induced"], params)
+            grid = TableGrid(**{k: tuple(float(v) for v in data[f"axis_{k}"]) for k in _AXES})
+            values = dict(zip(_PARAM_KEYS, (float(v) for v in data["params"]), strict=True))
+            values["blades"] = int(values["blades"])
+            return cls(grid, data["thrust"], data["induced"], RotorParams(**values))
 
 
+_AXES = ("vx", "vy", "vz", "omega", "h")
 _PARAM_KEYS = ("radius", "blades", "chord", "theta0", "theta1", "lift_slope", "cd0", "inertia")
 
 

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
-
 from ..common.aero import AeroData
 from ..common.fmu_base import AwesSlave
 from ..common.parameters import declare_airframe_parameters, declare_rotor_parameters, rotor_params
@@ -13,9 +11,6 @@ from .allocation import MODES
 from .detection import DetectorParams
 from .flight_controller import ControllerParams, FlightController, Measurements
 from .traction import TractionFrame
-
-TABLE_FILE = Path(__file__).resolve().parent.parent / "common" / "data" / "rotor_tables.npz"
-
 
 class Controller(AwesSlave):
     """Discrete-time flight computer; samples its inputs every ``period`` seconds."""
@@ -129,10 +124,12 @@ class Controller(AwesSlave):
                                     self.arm_time),
             S=self.S, b=self.b, c=self.c, Jxx=self.Jxx, Jyy=self.Jyy, Jzz=self.Jzz,
             Jxz=self.Jxz, layout=RotorLayout(self.x_p, self.y_p))
-        aero = self.cached(("aero", self.aero_data), lambda: AeroData.load(self.aero_data))
+        data = self.data_dir()
+        aero = self.cached(("aero", self.aero_data), lambda: AeroData.load(self.aero_data, data))
         aero.check_reference(self.S, self.b, self.c)
         rp = rotor_params(self)
-        tables = self.cached(("rotor", rp), lambda: load_or_build(TABLE_FILE, rp))
+        tables = self.cached(("rotor", rp),
+                             lambda: load_or_build(data / "rotor_tables.npz", rp))
         self.fc = FlightController(params, aero, tables)
 
     def _measurements(self) -> Measurements:

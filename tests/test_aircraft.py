@@ -1,0 +1,392 @@
+"""Aircraft physics of sections 2.2-2.3: rigid body, aerodynamics, rotors, actuators."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from fmus.aircraft.model import (AircraftModel, AircraftParams, Inputs, air_data, initial_state,
+                                 wind_to_body)
+from fmus.common import quaternion as quat
+from fmus.common.aero import DATA_DIR, AeroData, AeroDataError
+from fmus.common.aero_derivation import derive
+from fmus.common.atmosphere import density
+from fmus.common.rigid_body import angular_acceleration, gravity_body, inertia_constants
+from fmus.common.rotor import (RPM, RotorLayout, RotorParams, RotorSet, gyroscopic_moment,
+                               rotor_torque, solve_rotor)
+
+G = 9.80665
+J = np.array([[1.74, 0.0, 0.02], [0.0, 0.28, 0.0], [0.02, 0.0, 1.83]])  # J_xz = -0.02 (Table 1)
+
+
+def rodrigues(axis, angle) -> np.ndarray:
+    """Rotation matrix of a right-hand rotation (independent of the quaternion code)."""
+    n = np.asarray(axis, float) / np.linalg.norm(axis)
+    k = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])
+    return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * k @ k
+
+
+def quat_of(axis, angle):
+    n = np.asarray(axis, float) / np.linalg.norm(axis)
+    return (math.cos(angle / 2), *(n * math.sin(angle / 2)))
+
+
+@pytest.fixture(scope="module")
+def aero() -> AeroData:
+    return AeroData.load()
+
+
+def model(aero, rotor_tables=None, **kw) -> AircraftModel:
+    rotors = RotorSet(rotor_tables, RotorLayout()) if rotor_tables is not None else None
+    return AircraftModel(AircraftParams(**kw), aero, rotors)
+
+
+# ------------------------------------------------------------------ rigid body
+
+def test_rotational_equations_match_euler_equations():
+    """c1..c9 with r_dot = (c8 p - c2 r) q + ... equal J^-1 (M - w x J w) (erratum 3)."""
+    c = inertia_constants(1.74, 0.28, 1.83, -0.02)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        w = rng.normal(size=3) * 2.0
+        m = rng.normal(size=3) * 20.0
+        expected = np.linalg.solve(J, m - np.cross(w, J @ w))
+        assert np.allclose(angular_acceleration(c, *w, *m), expected, rtol=1e-12, atol=1e-12)
+    w, m = np.array([0.3, 0.5, 0.9]), np.zeros(3)
+    literal = angular_acceleration(c, *w, *m, literal_yaw=True)
+    assert not np.isclose(literal[2], np.linalg.solve(J, -np.cross(w, J @ w))[2], rtol=1e-6)
+
+
+def test_gravity_and_rotation_match_an_independent_rotation_matrix():
+    """g_body = R^T (0, 0, g) with g_y = 2g(q2 q3 + q0 q1) (erratum 2); rotate() is R v."""
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        axis, angle = rng.normal(size=3), rng.uniform(-math.pi, math.pi)
+        R, q = rodrigues(axis, angle), quat_of(axis, angle)
+        assert np.allclose(gravity_body(q, G), R.T @ [0, 0, G], atol=1e-12)
+        v = rng.normal(size=3)
+        assert np.allclose(quat.rotate(q, tuple(v)), R @ v, atol=1e-12)
+        assert np.allclose(quat.rotate_inverse(q, tuple(v)), R.T @ v, atol=1e-12)
+
+
+def test_free_fall_at_g_with_aerodynamics_and_rotors_off(aero):
+    """No aerodynamics, rotors or tether: the CG falls at g whatever the attitude and spin."""
+    ac = model(aero, aero_enabled=False, rotors_enabled=False)
+    q0 = quat_of((1.0, 2.0, 0.5), 0.7)
+    x = initial_state((0.0, 0.0, -500.0), (0.0, 0.0, 0.0), q0, rates=(0.4, -0.3, 0.8))
+    u = Inputs()
+    t, h = 0.0, 0.01
+    for _ in range(300):
+        x = ac.step(x, u, h)
+        t += h
+    # integrated in rotating body axes, so RK4's error (about (w h)^5 per step) remains
+    v_a = quat.rotate(tuple(x[6:10]), tuple(x[3:6]))
+    assert np.allclose(v_a, (0.0, 0.0, G * t), rtol=1e-6, atol=1e-6)
+    assert np.allclose(x[0:3], (0.0, 0.0, -500.0 + 0.5 * G * t * t), rtol=1e-7, atol=1e-6)
+
+
+def test_quaternion_stays_unit_and_angular_momentum_is_conserved(aero):
+    """Torque-free tumbling for 600 s: |q| stays 1 without renormalisation, and the inertial
+    angular momentum R J w and the rotational energy stay constant."""
+    ac = model(aero, aero_enabled=False, rotors_enabled=False)
+    x = initial_state((0.0, 0.0, -2000.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0),
+                      rates=(1.0, 2.0, 0.5))
+    norm_err, h_err, e_err = 0.0, 0.0, 0.0
+    w0 = np.array(x[10:13])
+    h0 = J @ w0
+    e0 = 0.5 * w0 @ J @ w0
+    for _ in range(60000):
+        x = ac.step(x, Inputs(), 0.01)
+        q = tuple(x[6:10])
+        w = np.array(x[10:13])
+        norm_err = max(norm_err, abs(math.sqrt(sum(v * v for v in q)) - 1.0))
+        h_err = max(h_err, np.linalg.norm(np.array(quat.rotate(q, tuple(J @ w))) - h0))
+        e_err = max(e_err, abs(0.5 * w @ J @ w - e0))
+    assert norm_err < 1e-8
+    assert h_err / np.linalg.norm(h0) < 1e-6 and e_err / e0 < 1e-6
+
+
+def test_constant_body_rate_gives_the_analytic_attitude(aero):
+    """A constant pitch rate about the principal y axis turns the attitude by q t about y."""
+    ac = model(aero, aero_enabled=False, rotors_enabled=False)
+    q_init = quat_of((0.3, -0.2, 1.0), 1.1)
+    rate = 0.8
+    x = initial_state((0.0, 0.0, -2000.0), (0.0, 0.0, 0.0), q_init, rates=(0.0, rate, 0.0))
+    T = 20.0
+    for _ in range(2000):
+        x = ac.step(x, Inputs(), 0.01)
+    expected = quat.multiply(q_init, (math.cos(rate * T / 2), 0.0, math.sin(rate * T / 2), 0.0))
+    assert np.allclose(x[6:10], expected, atol=1e-9)
+    assert np.allclose(x[10:13], (0.0, rate, 0.0), atol=1e-12)
+
+
+# ------------------------------------------------------------------ aerodynamics
+
+def test_air_data_and_wind_axes_conventions():
+    """alpha = atan2(w, u), beta = asin(v / V) of the velocity relative to the air; drag opposes
+    it and lift is normal to it, upwards for positive alpha."""
+    va, alpha, beta = air_data((30.0, 2.0, 3.0))
+    assert va == pytest.approx(math.sqrt(913.0))
+    assert alpha == pytest.approx(math.atan2(3.0, 30.0))
+    assert beta == pytest.approx(math.asin(2.0 / va))
+    v_rel = np.array([30.0, 2.0, 3.0]) / va
+    drag = np.array(wind_to_body(alpha, beta, 10.0, 0.0, 0.0))
+    lift = np.array(wind_to_body(alpha, beta, 0.0, 0.0, 10.0))
+    assert np.allclose(drag, -10.0 * v_rel, atol=1e-12)
+    assert abs(lift @ v_rel) < 1e-12 and lift[2] < 0.0
+
+
+def test_aircraft_sees_the_wind_as_relative_airflow(aero):
+    """At rest in a 15 m/s head wind the aircraft has 15 m/s airspeed, zero alpha, and drag
+    pushes it downwind."""
+    ac = model(aero, rotors_enabled=False)
+    x = initial_state((0.0, 0.0, -100.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    _, det = ac.evaluate(x, Inputs(wind=(-15.0, 0.0, 0.0)), detail=True)
+    assert det.airspeed == pytest.approx(15.0)
+    assert det.alpha == pytest.approx(0.0) and det.beta == pytest.approx(0.0)
+    assert det.aero_force[0] < 0.0
+
+
+def _trim_glide(aero, alpha):
+    """Steady wings-level glide at angle of attack alpha: (V, gamma, elevator)."""
+    cm0 = aero.coefficients(alpha, 0, 0, 0, 0, 0, 0, 0)[4]
+    de = -cm0 / aero.derivative("Cm_de", alpha)
+    cd, _, cl, *_ = aero.coefficients(alpha, 0, 0, 0, 0, 0, de, 0)
+    gamma = -math.atan2(cd, cl)
+    rho = density(100.0)
+    v = math.sqrt(AircraftParams().mass * G * math.cos(gamma) / (0.5 * rho * 0.76 * cl))
+    return v, gamma, de
+
+
+def test_steady_glide_at_trim_balances_forces_and_moments(aero):
+    """At a trimmed glide the accelerations vanish and 20 s later the glide is unchanged."""
+    alpha = math.radians(5.0)
+    v, gamma, de = _trim_glide(aero, alpha)
+    ac = model(aero, rotors_enabled=False)
+    q = quat.from_euler(0.0, alpha + gamma, 0.0)
+    x = initial_state((0.0, 0.0, -100.0), (v * math.cos(alpha), 0.0, v * math.sin(alpha)), q,
+                      deflections=(0.0, de, 0.0))
+    u = Inputs(elevator_cmd=de)
+    dx, _ = ac.evaluate(x, u)
+    accel = np.array(dx[3:6])
+    assert np.abs(accel).max() < 1e-9 * G
+    assert np.abs(dx[10:13]).max() < 1e-9
+    for _ in range(2000):
+        x = ac.step(x, u, 0.01)
+    va, a, b = air_data(quat.rotate_inverse(tuple(x[6:10]), quat.rotate(tuple(x[6:10]),
+                                                                      tuple(x[3:6]))))
+    # density rises slightly on the way down (about 60 m in 20 s), so allow a small drift
+    assert va == pytest.approx(v, rel=5e-3)
+    assert a == pytest.approx(alpha, abs=1e-3)
+    assert abs(b) < 1e-9
+    climb = -quat.rotate(tuple(x[6:10]), tuple(x[3:6]))[2] / va
+    assert climb == pytest.approx(math.sin(gamma), abs=1e-3)
+
+
+def test_data_file_is_what_the_documented_derivation_gives():
+    """fmus/common/data/aero_default.json equals aero_derivation.derive() (provenance)."""
+    committed = json.loads((DATA_DIR / "aero_default.json").read_text())
+    assert committed == json.loads(json.dumps(derive()))
+
+
+def test_lift_curve_slope_stall_and_stability_derivatives(aero):
+    """Lifting-line lift slope plus tail, C_L saturating and falling past stall, and the signs
+    of a statically and dynamically stable airframe with dihedral effect."""
+    data = json.loads((DATA_DIR / "aero_default.json").read_text())
+    ar = 3.7**2 / 0.76
+    a_w = 2 * math.pi / (1 + 2 * math.pi / (math.pi * 0.95 * ar))
+    cl = [aero.coefficients(math.radians(a), 0, 0, 0, 0, 0, 0, 0)[2] for a in range(0, 31)]
+    slope = (cl[4] - cl[0]) / math.radians(4)
+    assert a_w < slope < a_w + 0.6  # wing plus horizontal tail (about 0.4 per rad)
+    peak = int(np.argmax(cl))
+    assert 9 <= peak <= 15
+    assert 1.1 < max(cl) < 1.6
+    assert cl[peak + 6] < 0.6 * max(cl)  # falls past the stall angle ...
+    assert max(cl[peak + 6:]) < 0.8 * max(cl)  # ... and stays down (flat plate) to 30 deg
+    cm = [aero.coefficients(math.radians(a), 0, 0, 0, 0, 0, 0, 0)[4] for a in (4, 10)]
+    assert cm[1] < cm[0]  # Cm_alpha < 0: statically stable in pitch
+    d = data["derivatives"]
+    assert d["Cn_beta"] > 0 and d["Cl_beta"] < 0 and d["CY_beta"] < 0
+    assert d["Cl_p"] < 0 and d["Cm_q"] < 0 and np.all(np.asarray(d["Cn_r"]) < 0)
+    assert d["Cm_de"] < 0 and d["Cn_dr"] < 0 and d["CY_dr"] > 0 and d["CL_de"] > 0
+    cd = [aero.coefficients(math.radians(a), 0, 0, 0, 0, 0, 0, 0)[0] for a in (0, 10, 20, 90)]
+    assert cd[0] < cd[1] < cd[2] < cd[3] and cd[3] > 1.5  # flat plate beyond stall
+
+
+def test_a_user_data_file_replaces_the_default(aero, tmp_path):
+    """A data file with its own tables (a derivative given over alpha) is used as written."""
+    data = json.loads((DATA_DIR / "aero_default.json").read_text())
+    n = len(data["alpha_deg"])
+    data["derivatives"]["Cn_dr"] = [-0.06] * n
+    path = tmp_path / "my_aircraft.json"
+    path.write_text(json.dumps(data))
+    mine = AeroData.load(str(path))
+    base = aero.coefficients(0.1, 0, 0, 0, 0, 0, 0, 0.1)[5]
+    assert mine.coefficients(0.1, 0, 0, 0, 0, 0, 0, 0.1)[5] == pytest.approx(
+        base + (-0.06 - data_value(aero, "Cn_dr")) * 0.1)
+    del data["static"]["CL"]
+    path.write_text(json.dumps(data))
+    with pytest.raises(AeroDataError, match="my_aircraft.json.*CL"):
+        AeroData.load(str(path))
+    with pytest.raises(AeroDataError, match="reference b"):
+        aero.check_reference(0.76, 3.0, 0.22)
+
+
+def data_value(aero, name):
+    return aero.derivative(name, 0.1)
+
+
+# ------------------------------------------------------------------ rotors
+
+def test_hover_thrust_is_the_root_of_momentum_equals_blade_element():
+    """In hover eqs (2)-(4) reduce to a quadratic in v_i; solve_rotor finds its positive root."""
+    p = RotorParams()
+    rho, om = 1.225, 4000 * RPM
+    k = rho * p.lift_slope * p.blades * p.chord * p.radius / 4
+    tip = om * p.radius
+    a, b, c = 2 * rho * p.disk_area, k * tip, -k * (2 / 3) * tip**2 * (p.theta0 + 0.75 * p.theta1)
+    vi = (-b + math.sqrt(b * b - 4 * a * c)) / (2 * a)
+    t, v = solve_rotor(0.0, 0.0, 0.0, om, rho, p)
+    assert float(v) == pytest.approx(vi, rel=1e-9)
+    assert float(t) == pytest.approx(a * vi * vi, rel=1e-9)
+
+
+def test_thrust_scales_with_density_and_induced_velocity_does_not():
+    """Both sides of eqs (3)-(4) are proportional to rho."""
+    p = RotorParams()
+    t1, v1 = solve_rotor(35.0, 3.0, 4.0, 3000 * RPM, 1.225, p)
+    t2, v2 = solve_rotor(35.0, 3.0, 4.0, 3000 * RPM, 1.0, p)
+    assert float(v1) == pytest.approx(float(v2), rel=1e-9)
+    assert float(t2) == pytest.approx(float(t1) / 1.225, rel=1e-9)
+
+
+def test_windmilling_rotor_is_driven_by_the_air():
+    """Flow up through a slow rotor at speed (v_z > v_i) makes eq (5)'s torque negative."""
+    p = RotorParams()
+    vx, vz = 40 * math.cos(math.radians(8)), 40 * math.sin(math.radians(8))
+    t, v = solve_rotor(vx, 0.0, vz, 1000 * RPM, 1.225, p)
+    assert float(v) < vz
+    assert float(rotor_torque(t, v, vx, 0.0, vz, 1000 * RPM, 1.225, p)) < 0.0
+
+
+def test_tables_agree_with_a_direct_solve_within_one_percent(rotor_tables):
+    """Over forward flight (v_h >= 10 m/s) and hover/climb, 1000-5000 rpm, |T| > 10 N."""
+    p = RotorParams()
+    rng = np.random.default_rng(11)
+    n = 6000
+    for vx_lo, vx_hi, vy_hi, vz_lo, vz_hi in ((10, 70, 20, -30, 30), (0, 10, 10, -30, 0)):
+        vp = np.column_stack([rng.uniform(vx_lo, vx_hi, n), rng.uniform(-vy_hi, vy_hi, n),
+                              rng.uniform(vz_lo, vz_hi, n)])
+        om = rng.uniform(1000, 5000, n) * RPM
+        h = float(rng.uniform(0, 1000))
+        t_tab, _ = rotor_tables.lookup(vp, om, h)
+        t_dir, _ = solve_rotor(vp[:, 0], vp[:, 1], vp[:, 2], om, density(h), p)
+        sig = np.abs(t_dir) > 10.0
+        assert sig.sum() > n / 2
+        assert np.max(np.abs(t_tab - t_dir)[sig] / np.abs(t_dir[sig])) < 0.01
+
+
+def test_rotor_moments_follow_eq_10_and_the_spin_directions(rotor_tables):
+    """One rotor at a time: r x F of its thrust, and the reaction torque -spin Q about z."""
+    layout = RotorLayout()
+    rs = RotorSet(rotor_tables, layout)
+    for i, (pos, spin) in enumerate(zip(layout.positions(), layout.spins, strict=True)):
+        om = [0.0] * 4
+        om[i] = 4000 * RPM
+        thrust, torque, m = rs.forces((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), om, 0.0, 1.225)
+        assert thrust[i] > 50.0 and torque[i] > 0.0
+        assert all(thrust[j] == 0.0 and torque[j] == 0.0 for j in range(4) if j != i)
+        expected = np.cross(pos, (0.0, 0.0, -thrust[i]))
+        expected[2] = -spin * torque[i]
+        assert np.allclose(m, expected, rtol=1e-12, atol=1e-12)
+    stopped = rs.forces((40.0, 0.0, 5.0), (0.1, 0.2, 0.3), [0.0] * 4, 0.0, 1.225)
+    assert not np.any(stopped[0]) and not np.any(stopped[1]) and not np.any(stopped[2])
+
+
+def test_gyroscopic_moment_of_eq_7(rotor_tables):
+    """Eq (7) is -w x (0, 0, spin J_P Omega), and RotorSet adds it for every spinning rotor."""
+    rates = np.array([0.3, -0.5, 0.8])
+    om = 4000 * RPM
+    p = RotorParams()
+    for spin in (-1.0, 1.0):
+        expected = -np.cross(rates, (0.0, 0.0, spin * p.inertia * om))
+        assert np.allclose(gyroscopic_moment(*rates, spin, om, p), expected, atol=1e-15)
+    layout = RotorLayout()
+    speeds = [om, 0.5 * om, 0.8 * om, 0.3 * om]
+    with_inertia = RotorSet(rotor_tables, layout)
+    without = RotorSet(rotor_tables, layout)
+    without.params = dataclasses.replace(p, inertia=0.0)
+    _, _, m1 = with_inertia.forces((30.0, 1.0, 3.0), tuple(rates), speeds, 50.0, 1.2)
+    _, _, m0 = without.forces((30.0, 1.0, 3.0), tuple(rates), speeds, 50.0, 1.2)
+    h = sum(s * p.inertia * w for s, w in zip(layout.spins, speeds, strict=True))
+    assert np.allclose(np.subtract(m1, m0), -np.cross(rates, (0.0, 0.0, h)), atol=1e-12)
+
+
+def test_motor_lag_and_rotors_never_reverse(aero, rotor_tables):
+    """Omega follows its command with the first-order lag (63.2 % at tau); a zero command
+    decays towards zero without going negative."""
+    ac = model(aero, rotor_tables, aero_enabled=False)
+    x = initial_state((0.0, 0.0, -2000.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    cmd = 3000 * RPM
+    u = Inputs(rotor_cmd=(cmd, cmd, cmd, cmd))
+    for _ in range(5):  # tau = 0.05 s at 10 ms
+        x = ac.step(x, u, 0.01)
+    assert x[16] == pytest.approx(cmd * (1 - math.exp(-1.0)), rel=1e-4)  # RK4 at h = tau / 5
+    for _ in range(100):
+        x = ac.step(x, Inputs(), 0.01)
+    assert 0.0 <= min(x[16:20]) and max(x[16:20]) < 1.0
+
+
+# ------------------------------------------------------------------ actuators
+
+def test_surface_rate_and_deflection_limits_and_stuck_rudder(aero):
+    """Servos move at most at their rate limit, stop at their deflection limit, and a stuck
+    rudder stays at its stuck angle whatever it is commanded."""
+    p = AircraftParams()
+    ac = model(aero, aero_enabled=False, rotors_enabled=False)
+    x = initial_state((0.0, 0.0, -2000.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    u = Inputs(rudder_cmd=math.radians(40.0), elevator_cmd=math.radians(-2.0))
+    x1 = ac.step(x, u, 0.01)
+    assert x1[15] <= p.servo_rate * 0.01 * (1 + 1e-9)
+    for _ in range(100):
+        x1 = ac.step(x1, u, 0.01)
+    assert x1[15] == pytest.approx(p.rudder_limit, rel=1e-9)
+    assert x1[14] == pytest.approx(math.radians(-2.0), rel=1e-6)
+    stuck = Inputs(rudder_cmd=math.radians(10.0), rudder_stuck=True, rudder_stuck_angle=0.0)
+    for _ in range(50):
+        x1 = ac.step(x1, stuck, 0.01)
+        assert x1[15] == 0.0
+
+
+def test_aircraft_integration_converges_with_the_substep(aero, rotor_tables):
+    """One RK4 step per 10 ms is converged: 5 s of tethered crosswind flight, rudder and rotors
+    working, agree with 8 sub-steps to millimetres and 5e-4 rad/s."""
+    def fly(substeps, rotors):
+        ac = model(aero, rotor_tables)
+        q = quat.from_euler(0.8, 0.1, -1.8)
+        x = initial_state((150.0, 0.0, -135.0), (34.0, 7.8, -4.3), q,
+                          deflections=(0.0, math.radians(-5), 0.0))
+        for _ in range(500):
+            p = np.array(x[0:3])
+            pull = tuple(-700.0 * p / np.linalg.norm(p))
+            u = Inputs(tether_force=pull, wind=(12.0, 0.0, 0.0), elevator_cmd=math.radians(-5),
+                       rudder_cmd=math.radians(6), rotor_cmd=rotors)
+            x = ac.step(x, u, 0.01, substeps)
+        return np.array(x)
+
+    for rotors in ((0.0,) * 4, (5000 * RPM, 5000 * RPM, 1000 * RPM, 1000 * RPM)):
+        coarse, fine = fly(1, rotors), fly(8, rotors)
+        assert np.linalg.norm(coarse[0:3] - fine[0:3]) < 5e-3
+        assert np.abs(coarse[10:13] - fine[10:13]).max() < 5e-4
+
+
+def test_standard_atmosphere_density():
+    """ISA densities at sea level, 1, 5 and 11 km (ISO 2533 table) and 20 km (stratosphere)."""
+    # the table is in geometric altitude, the formula in geopotential: 0.08 % apart at 5 km
+    for h, rho in ((0.0, 1.2250), (1000.0, 1.1117), (5000.0, 0.73643), (11000.0, 0.36392),
+                   (20000.0, 0.088035)):
+        assert density(h) == pytest.approx(rho, rel=1.5e-3)

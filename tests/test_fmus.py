@@ -1,0 +1,123 @@
+"""Every FMU: a valid FMI 2.0 co-simulation FMU that simulates on its own under fmpy."""
+
+from __future__ import annotations
+
+import math
+import shutil
+import subprocess
+import sys
+
+import fmpy
+import numpy as np
+import pytest
+
+from orchestrator import build
+from orchestrator.master import Slave
+
+NAMES = [s.name for s in build.FMUS]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_fmpy_validate_reports_no_problem(built, name):
+    """`fmpy validate` (the CLI) finds no problem in the model description."""
+    out = subprocess.run([sys.executable, "-m", "fmpy.command_line", "validate",
+                          str(built[f"fmu:{name}"])], capture_output=True, text=True)
+    if out.returncode != 0 and "No module named" in out.stderr:
+        out = subprocess.run(["fmpy", "validate", str(built[f"fmu:{name}"])],
+                             capture_output=True, text=True)
+    assert "No problems found" in out.stdout, out.stdout + out.stderr
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_variables_carry_units_descriptions_and_initial_unknowns(built, name):
+    """Every Real has a declared unit, every variable a description, every output is an
+    initial unknown, and parameters are fixed or tunable."""
+    md = fmpy.read_model_description(str(built[f"fmu:{name}"]))
+    units = {u.name for u in md.unitDefinitions}
+    for v in md.modelVariables:
+        assert v.description, v.name
+        if v.type == "Real":
+            assert v.unit in units, v.name
+        if v.causality == "parameter":
+            assert v.variability in ("fixed", "tunable"), v.name
+    outputs = {v.name for v in md.modelVariables if v.causality == "output"}
+    assert outputs and {u.variable.name for u in md.initialUnknowns} == outputs
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_each_fmu_simulates_alone(built, name):
+    """fmpy.simulate_fmu runs each FMU for 2 s with its default inputs and parameters."""
+    res = fmpy.simulate_fmu(str(built[f"fmu:{name}"]), stop_time=2.0, step_size=0.01,
+                            output_interval=0.01, fmi_type="CoSimulation")
+    assert len(res) >= 200
+    for field in res.dtype.names:
+        assert np.all(np.isfinite(res[field])), field
+
+
+def test_aircraft_fmu_falls_at_g_without_aerodynamics(built):
+    """Through the FMU interface: aerodynamics and rotors off, it falls at g."""
+    res = fmpy.simulate_fmu(str(built["fmu:aircraft"]), stop_time=2.0, step_size=0.01,
+                            output_interval=0.01, fmi_type="CoSimulation",
+                            start_values={"aero_enabled": False, "rotors_enabled": False,
+                                          "initial_u": 0.0, "initial_w": 0.0},
+                            output=["z", "vz"])
+    t = res["time"]
+    assert np.allclose(res["vz"], 9.80665 * t, atol=1e-9)
+    assert np.allclose(res["z"] - res["z"][0], 0.5 * 9.80665 * t**2, atol=1e-9)
+
+
+def test_winch_fmu_step_response(built):
+    """Through the FMU interface: 63.2 % of a speed step at tau_w = 0.16 s."""
+    res = fmpy.simulate_fmu(str(built["fmu:winch"]), stop_time=1.0, step_size=0.01,
+                            output_interval=0.01, fmi_type="CoSimulation",
+                            start_values={"speed_ref": 2.0}, output=["speed"])
+    i = int(np.argmin(np.abs(res["time"] - 0.16)))
+    assert res["speed"][i] == pytest.approx(2.0 * (1 - math.exp(-1.0)), rel=1e-9)
+
+
+def test_an_fmu_instantiates_again_and_again_in_one_process(built):
+    """pythonfmu 0.7 over-releases the entry module's namespace at each fmi2Instantiate; the
+    FMU compensates, so sequential and simultaneous instances keep working."""
+    alive = []
+    for k in range(6):
+        s = Slave("winch", built["fmu:winch"])
+        s.instantiate()
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
+        s.fmu.exitInitializationMode()
+        s.fmu.doStep(0.0, 0.01)
+        if k % 2:
+            s.close()
+        else:
+            alive.append(s)
+    for s in alive:
+        s.fmu.doStep(0.01, 0.01)
+        s.close()
+
+
+def test_variants_of_one_fmu_run_their_own_code_in_one_process(tmp_path, built):
+    """Two winch FMUs built from different code, loaded together, each run their own code
+    (pythonfmu would share the first one's module if their names matched)."""
+    source = tmp_path / "fmus"
+    shutil.copytree(build.FMU_SOURCE, source, ignore=shutil.ignore_patterns("__pycache__"))
+    model = source / "winch" / "model.py"
+    model.write_text(model.read_text().replace("decay = math.exp(-h / tau)", "decay = 0.0"))
+    spec = next(s for s in build.FMUS if s.name == "winch")
+    variant = build.build_fmu(spec, tmp_path / "variant", source=source)
+    original = build.build_fmu(spec, tmp_path / "original")
+    speeds = {}
+    slaves = [Slave("original", original), Slave("variant", variant)]
+    try:
+        for s in slaves:
+            s.instantiate()
+            s.fmu.setupExperiment(startTime=0.0)
+            s.fmu.enterInitializationMode()
+            s.fmu.exitInitializationMode()
+            s.set_value("speed_ref", 1.0)
+            s.fmu.doStep(0.0, 0.01)
+            speeds[s.name] = s.get_value("speed")
+    finally:
+        for s in slaves:
+            s.close()
+    assert speeds["variant"] == pytest.approx(1.0)  # no lag: its own modified code
+    assert speeds["original"] == pytest.approx(1.0 - math.exp(-0.01 / 0.16))
