@@ -9,6 +9,6 @@ The Python API mirrors the command line::
 
 __version__ = "0.1.0"
 
-from .simulation import RunOptions, RunResult, simulate  # noqa: E402
+from .simulation import RunOptions, RunResult, simulate
 
 __all__ = ["RunOptions", "RunResult", "__version__", "simulate"]

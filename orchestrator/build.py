@@ -19,6 +19,11 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
+# Import the installed pythonfmu before any FMU runs in this process: a pythonfmu FMU imports
+# "pythonfmu" from its own resources when the name is not taken yet, and a builder imported from
+# there has no binaries and would build FMUs without them.
+import pythonfmu
+
 REPO = Path(__file__).resolve().parent.parent
 FMU_SOURCE = REPO / "fmus"
 SSP_SOURCE = REPO / "ssp"
@@ -105,6 +110,10 @@ def build_fmu(spec: FmuSpec, dest: Path, cache_dir: Path | None = None,
     """Build one FMU into ``dest`` from the ``fmus`` package at ``source``; returns its path."""
     from pythonfmu.builder import FmuBuilder
 
+    if not FmuBuilder.has_binary():
+        raise RuntimeError(f"pythonfmu in use ({Path(pythonfmu.__file__).parent}) has no binaries "
+                           "for this platform: it was imported from an FMU's resources; build in "
+                           "a fresh process")
     cache_dir = cache_dir or BUILD_DIR / "cache"
     dest.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f"awes_{spec.name}_") as tmp:

@@ -153,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("awes-cosim: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
-    except Exception as err:  # noqa: BLE001 - every error becomes one line without --debug
+    except Exception as err:
         if args.debug:
             raise
         code, message = classify(err)

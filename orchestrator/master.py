@@ -7,9 +7,12 @@ algorithm; manipulators (``scenario.py``) change inputs at given times; observer
 (``observers.py``) see every step.
 
 Stepping order (Gauss-Seidel): components whose outputs feed other components' inputs *directly*
-(ModelStructure/Outputs dependencies) must be stepped after their sources; that graph fixes the order
-where it has edges, and the system structure's order (its ``order`` annotation, else the order of
-its elements) decides the rest. Jacobi steps every FMU from the values at the start of the step.
+(ModelStructure/Outputs dependencies) must be stepped after their sources; that graph fixes the
+order where it has edges, and the system structure's order (its ``order`` annotation, else the
+order of its elements) decides the rest. An output without a dependency list (FMI: "depends on
+every known") is not taken as feedthrough: co-simulation FMUs rarely declare it, and taking it
+would make every feedback loop an algebraic loop. Jacobi steps every FMU from the values at the
+start of the step.
 
 Initialization: all FMUs enter initialization mode; connected values are propagated in the
 stepping order until no output changes by more than ``init_tolerance`` (relative to its size, at
@@ -97,6 +100,30 @@ def _extract(fmu_path: Path) -> str:
     return _EXTRACTED[digest]
 
 
+# pythonfmu 0.7's native wrapper releases one reference too many to its entry module's namespace
+# at every fmi2Instantiate, so the second or third instance of any pythonfmu FMU in a process
+# finds that namespace freed. Before each instantiation the master adds the reference it will
+# release (importing the module first, so that even the first instantiation is covered).
+_KEPT_NAMESPACES: list[dict] = []
+
+
+def _guard_pythonfmu(slave: Slave) -> None:
+    if not (slave.md.generationTool or "").startswith("PythonFMU"):
+        return
+    resources = Path(slave.unzipdir) / "resources"
+    name_file = resources / "slavemodule.txt"
+    if not name_file.exists():
+        return
+    import importlib
+    import sys
+
+    name = name_file.read_text().strip()
+    if name not in sys.modules:
+        sys.path.append(str(resources))
+        importlib.import_module(name)
+    _KEPT_NAMESPACES.append(vars(sys.modules[name]))  # the reference this instance will release
+
+
 @atexit.register
 def _remove_extracted() -> None:
     for folder in _EXTRACTED.values():
@@ -149,7 +176,8 @@ class Slave:
             print(f"{self.name}: {self.messages[-1]}")
 
     def instantiate(self) -> None:
-        """fmi2Instantiate."""
+        """fmi2Instantiate (guarding pythonfmu FMUs, see :func:`_guard_pythonfmu`)."""
+        _guard_pythonfmu(self)
         self.fmu.instantiate(callbacks=_callbacks(), loggingOn=True)
         self.instantiated = True
 
@@ -365,7 +393,7 @@ class Master:
             self._call(n, "enterInitializationMode", self.slaves[n].fmu.enterInitializationMode)
         for n in self.order:
             self._call(n, "initial outputs", self._collect, n)
-        for sweep in range(1, opt.init_max_iterations + 1):
+        for sweep in range(1, opt.init_max_iterations + 1):  # noqa: B007 - returned below
             before = self.values.copy()
             for n in self.order:
                 self._call(n, "initial inputs", self._feed, n)

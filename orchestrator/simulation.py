@@ -217,7 +217,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         try:
             for o in obs:
                 o.update(master.time, master.values)
-            n_steps = int(round((mopt.stop_time - mopt.start_time) / mopt.step))
+            n_steps = round((mopt.stop_time - mopt.start_time) / mopt.step)
             alt = master.columns.index("aircraft.altitude") if (
                 opt.stop_on_ground and "aircraft.altitude" in master.columns) else None
             status = "completed"
@@ -264,6 +264,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         "step_s": mopt.step,
         "order": master.order,
         "ground_contact_time_s": (float(res["time"][-1]) if len(res) and
+                                  "aircraft.altitude" in res.dtype.names and
                                   res["aircraft.altitude"][-1] < 0.0 else None),
         "scenario": [{"time_s": t, "variable": e.target, "action": e.action,
                       "value": e.value} for t, e in runner.applied],
@@ -278,7 +279,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         summary.update(reference_distances(res, Path(opt.reference), fault, summary))
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
-    if opt.plots and len(res) > 1:
+    if opt.plots and len(res) > 1 and "loops_completed" in summary:
         from .plots import plot_run
 
         plot_run(res, summary, out_dir)

@@ -143,7 +143,8 @@ def _parse(data: bytes, label: str, schema: str) -> etree._Element:
     try:
         root = etree.fromstring(data, etree.XMLParser(remove_blank_text=True))
     except etree.XMLSyntaxError as err:
-        raise SystemStructureError(f"{label}:{err.lineno}: not well-formed XML: {err.msg}") from None
+        raise SystemStructureError(
+            f"{label}:{err.lineno}: not well-formed XML: {err.msg}") from None
     xsd = _schema(schema)
     if not xsd.validate(root):
         e = xsd.error_log[0]
@@ -277,7 +278,8 @@ def _structure(root, label: str, files: _Files) -> SystemStructure:
             typed = next((k.find(f"ssc:{t}", NS) for t in TYPES
                           if k.find(f"ssc:{t}", NS) is not None), None)
             comp.connectors[k.get("name")] = Connector(
-                k.get("name"), k.get("kind"), None if typed is None else etree.QName(typed).localname,
+                k.get("name"), k.get("kind"),
+                None if typed is None else etree.QName(typed).localname,
                 None if typed is None else typed.get("unit"), k.sourceline)
         for p in _bindings(c, label, files, units):
             comp.parameters[p.name] = p

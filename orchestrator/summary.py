@@ -39,9 +39,18 @@ def detection_time(res: np.ndarray) -> float | None:
     return t_flag if t_flag >= 0.0 else float(res["time"][i])
 
 
+AWES_COLUMNS = ("controller.pos_L", "controller.pos_M", "controller.distance",
+                "controller.fault_detected", "controller.fault_time",
+                "controller.residual_filtered", "aircraft.z", "tether.ground_force", "winch.speed",
+                "aircraft.rotor_1_speed")
+
+
 def summarize(res: np.ndarray, *, radius: float, h_min: float, force_ref: float,
               fault: dict | None) -> dict:
-    """The run's figures (SI units, rotor speeds in rpm)."""
+    """The run's figures (SI units, rotor speeds in rpm); {} for a system without the AWES
+    components (a user's own structure still runs, it just gets no traction-phase figures)."""
+    if any(c not in res.dtype.names for c in AWES_COLUMNS):
+        return {}
     t = res["time"]
     n = len(t)
     out: dict[str, object] = {}

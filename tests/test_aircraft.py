@@ -9,15 +9,28 @@ import math
 import numpy as np
 import pytest
 
-from fmus.aircraft.model import (AircraftModel, AircraftParams, Inputs, air_data, initial_state,
-                                 wind_to_body)
+from fmus.aircraft.model import (
+    AircraftModel,
+    AircraftParams,
+    Inputs,
+    air_data,
+    initial_state,
+    wind_to_body,
+)
 from fmus.common import quaternion as quat
 from fmus.common.aero import DATA_DIR, AeroData, AeroDataError
 from fmus.common.aero_derivation import derive
 from fmus.common.atmosphere import density
 from fmus.common.rigid_body import angular_acceleration, gravity_body, inertia_constants
-from fmus.common.rotor import (RPM, RotorLayout, RotorParams, RotorSet, gyroscopic_moment,
-                               rotor_torque, solve_rotor)
+from fmus.common.rotor import (
+    RPM,
+    RotorLayout,
+    RotorParams,
+    RotorSet,
+    gyroscopic_moment,
+    rotor_torque,
+    solve_rotor,
+)
 
 G = 9.80665
 J = np.array([[1.74, 0.0, 0.02], [0.0, 0.28, 0.0], [0.02, 0.0, 1.83]])  # J_xz = -0.02 (Table 1)
@@ -230,7 +243,7 @@ def test_a_user_data_file_replaces_the_default(aero, tmp_path):
         base + (-0.06 - data_value(aero, "Cn_dr")) * 0.1)
     del data["static"]["CL"]
     path.write_text(json.dumps(data))
-    with pytest.raises(AeroDataError, match="my_aircraft.json.*CL"):
+    with pytest.raises(AeroDataError, match=r"my_aircraft\.json.*CL"):
         AeroData.load(str(path))
     with pytest.raises(AeroDataError, match="reference b"):
         aero.check_reference(0.76, 3.0, 0.22)

@@ -75,7 +75,7 @@ def test_lowpass_gain_approaches_continuous(omega):
     f = FirstOrderLowPass(W, T)
     n = 4000 if omega > 0.1 else 40000
     outputs = np.array([f.update(math.cos(omega * k * T)) for k in range(n)])
-    period = int(round(2.0 * math.pi / (omega * T)))
+    period = round(2.0 * math.pi / (omega * T))
     peak = np.abs(outputs[-period:]).max()
     assert peak == pytest.approx(continuous, rel=2.0 * (W * T) ** 2)
 

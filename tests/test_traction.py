@@ -96,7 +96,7 @@ def test_axis_points_map_to_circle_centre(s):
 
 
 def test_literal_rotation_puts_L_along_axis():
-    """Printed angle theta_h + pi: L = (-cos, 0, sin) on the helix axis, N = (sin, 0, cos) off it."""
+    """Printed theta_h + pi: L = (-cos, 0, sin) along the helix axis, N = (sin, 0, cos) across."""
     axes = frame_axes(TractionFrame(literal_rotation=True))
     s, c = math.sin(TH), math.cos(TH)
     assert axes == pytest.approx(rot_y(TH + math.pi) @ rot_x(math.pi), abs=1e-12)

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
+
 from ..common import quaternion as quat
 from ..common.aero import AeroData
 from ..common.fmu_base import AwesSlave
 from ..common.parameters import declare_airframe_parameters, declare_rotor_parameters, rotor_params
 from ..common.rotor import RotorLayout, RotorSet, load_or_build
 from .model import AircraftModel, AircraftParams, Detail, Inputs, initial_state
+
 
 class Aircraft(AwesSlave):
     """Section 2.2-2.3 aircraft; the rudder can stick at a given angle (actuator fault)."""
@@ -50,7 +52,8 @@ class Aircraft(AwesSlave):
             par(f"tether_force_{axis}", "input", 0.0, "N",
                 f"Tether force F_t on the aircraft, {axis.upper()} in frame A")
         for axis in "xyz":
-            par(f"wind_{axis}", "input", 0.0, "m/s", f"Wind {axis.upper()} at the aircraft, frame A")
+            par(f"wind_{axis}", "input", 0.0, "m/s",
+                f"Wind {axis.upper()} at the aircraft, frame A")
         for surface in ("aileron", "elevator", "rudder"):
             par(f"{surface}_cmd", "input", 0.0, "rad", f"Commanded {surface} deflection")
         for i in range(1, 5):
@@ -130,7 +133,7 @@ class Aircraft(AwesSlave):
         _, det = self.model.evaluate(x, self._inputs(), detail=True)
         det: Detail
         self.x, self.y, self.z = x[0], x[1], x[2]
-        self.vx, self.vy, self.vz = det.velocity_A
+        self.vx, self.vy, self.vz = det.velocity_a
         self.altitude = -x[2]
         self.q0, self.q1, self.q2, self.q3 = x[6], x[7], x[8], x[9]
         self.roll, self.pitch, self.yaw = quat.to_euler((x[6], x[7], x[8], x[9]))

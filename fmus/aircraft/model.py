@@ -106,7 +106,7 @@ class Detail:
     rotor_moment: tuple[float, float, float] = (0.0, 0.0, 0.0)
     thrust: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     torque: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
-    velocity_A: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    velocity_a: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 class AircraftModel:
@@ -199,9 +199,10 @@ class AircraftModel:
         """Moment of the control surfaces alone (N m): the deflection terms of eq (9)."""
         a, P = self.aero, self.p
         qs = qbar * P.S
-        return (qs * P.b * (a.derivative("Cl_da", alpha) * d_a + a.derivative("Cl_dr", alpha) * d_r),
-                qs * P.c * a.derivative("Cm_de", alpha) * d_e,
-                qs * P.b * (a.derivative("Cn_da", alpha) * d_a + a.derivative("Cn_dr", alpha) * d_r))
+        d = a.derivative
+        return (qs * P.b * (d("Cl_da", alpha) * d_a + d("Cl_dr", alpha) * d_r),
+                qs * P.c * d("Cm_de", alpha) * d_e,
+                qs * P.b * (d("Cn_da", alpha) * d_a + d("Cn_dr", alpha) * d_r))
 
     def step(self, x: list[float], u: Inputs, h: float, substeps: int = 1) -> list[float]:
         """Advance the state by h with classic RK4 in ``substeps`` equal sub-steps."""

@@ -51,7 +51,7 @@ class AeroData:
             raise AeroDataError(f"{source}: 'alpha_deg' must be increasing")
         self._a0 = float(alpha[0])
         self._a1 = float(alpha[-1])
-        n = int(round((self._a1 - self._a0) / math.radians(_STEP_DEG))) + 1
+        n = round((self._a1 - self._a0) / math.radians(_STEP_DEG)) + 1
         grid = np.linspace(self._a0, self._a1, n)
         self._step = float(grid[1] - grid[0])
         self._last = n - 1

@@ -138,7 +138,8 @@ def derive(a: Airframe | None = None) -> dict:
         "reference": {"S": a.S, "b": a.b, "c": a.c},
         "assumptions": {k: num(v) for k, v in asdict(a).items()},
         "summary": {
-            "aspect_ratio": num(ar), "wing_lift_slope": num(a_w), "downwash_gradient": num(downwash),
+            "aspect_ratio": num(ar), "wing_lift_slope": num(a_w),
+            "downwash_gradient": num(downwash),
             "tail_volume": num(V_H), "CL0": num(cl0), "CL_alpha": num(cl_alpha),
             "alpha_stall_deg": num(math.degrees(alpha_stall)), "Cm_alpha": num(cm_alpha),
             "CL_max": num(cl[peak]), "alpha_CL_max_deg": num(math.degrees(alpha[peak])),

@@ -32,7 +32,7 @@ RPM = 2.0 * math.pi / 60.0  # rad/s per rpm
 class RotorParams:
     """Propeller parameters of Table 2 (SI units)."""
 
-    radius: float = 0.3841  # R_p, m (Table 2 'propeller radius'; see findings.md on radius/diameter)
+    radius: float = 0.3841  # R_p, m (Table 2's radius; eq (3)'s text says diameter)
     blades: int = 2  # b_p
     chord: float = 0.0823  # c_p, m
     theta0: float = math.radians(12.3056)  # root blade angle, rad

@@ -14,7 +14,8 @@ directions of ``RotorLayout``:
 Saturation management, Fig. 7: three cases on the allocated Omega_i^2 against [W_min, W_max]:
 1. some below W_min, none above W_max: scale by K_u of eq (16) so the largest reaches W_max;
 2. some above W_max, none below W_min: scale by K_d so the smallest reaches W_min, then K_u if any
-   fell below W_min;
+   fell below W_min (as printed, K_d > 1 when the collective thrust is large: it enlarges the
+   moment, although the text says "scaled down");
 3. both: apply the case whose limit is exceeded the most (violations measured in Omega^2).
 With F_Tz,d = 0 the b-weighted Omega_i^2 sum to zero, so some are always negative and K_u, as
 printed, enlarges the moment until one diagonal pair sits at Omega_max (erratum 10); scaling cannot
@@ -86,7 +87,9 @@ def saturate(B: np.ndarray, thrust: float, moment: np.ndarray, w_min: float, w_m
                 k = _scale_to(B, thrust, moment, int(np.argmin(w)), w_min)
                 moment = k * moment
                 w = B @ np.concatenate([[thrust], moment])
-                if np.any(w < w_min):
+                # K_d put the smallest exactly on W_min; only a rotor clearly below it calls
+                # for K_u (without the tolerance, rounding in the last bit decides)
+                if np.any(w < w_min * (1.0 - 1e-9)):
                     k = _scale_to(B, thrust, moment, int(np.argmax(w)), w_max)
                     w = B @ np.concatenate([[thrust], k * moment])
             else:  # case 1 (or 3 towards it): K_u, eq (16)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+
 from ..common.aero import AeroData
 from ..common.fmu_base import AwesSlave
 from ..common.parameters import declare_airframe_parameters, declare_rotor_parameters, rotor_params
@@ -11,6 +12,7 @@ from .allocation import MODES
 from .detection import DetectorParams
 from .flight_controller import ControllerParams, FlightController, Measurements
 from .traction import TractionFrame
+
 
 class Controller(AwesSlave):
     """Discrete-time flight computer; samples its inputs every ``period`` seconds."""

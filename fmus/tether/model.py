@@ -1,11 +1,12 @@
 """Lumped-mass tether of section 2.1.
 
-N_t nodes between the ground station (origin of frame A, fixed) and the aircraft (its position and
-velocity are inputs) make N_t + 1 segments. Each segment is a linear damper in parallel with a spring
-that only pulls when taut, with K_t = F_bar / (eps_bar l_t) and K_t,e = (N_t + 1) K_t; the damping
-c_t is treated the same way, c_t,e = (N_t + 1) c_t, so the chain's total stiffness and damping do not
-depend on N_t. Each segment carries the aerodynamic drag of the wind component normal to it and its
-weight, lumped half into each end; the aircraft's and the winch's halves go into F_t and F_tGS.
+N_t nodes between the ground station (origin of frame A, fixed) and the aircraft (its position
+and velocity are inputs) make N_t + 1 segments. Each segment is a linear damper in parallel with a
+spring that only pulls when taut, with K_t = F_bar / (eps_bar l_t) and K_t,e = (N_t + 1) K_t; the
+damping c_t is treated the same way, c_t,e = (N_t + 1) c_t, so the chain's total stiffness and
+damping do not depend on N_t. Each segment carries the aerodynamic drag of the wind component
+normal to it and its weight, lumped half into each end; the aircraft's and the winch's halves go
+into F_t and F_tGS.
 
 Integration: the segment stiffness (~8 kN/m) against node masses of ~50 g puts the axial modes near
 500 rad/s and the damping at c_e / m ~ 6000 1/s, far beyond explicit schemes at a 10 ms step. The

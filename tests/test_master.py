@@ -1,0 +1,120 @@
+"""The master algorithm: initialization, Gauss-Seidel and Jacobi stepping, scenarios."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator import scenario, ssp
+from orchestrator.master import Master, MasterOptions, SimulationError, Slave, stepping_order
+
+FIXTURES = Path(__file__).parent / "fixtures"
+SYSTEM = np.array([[-1.0, 0.8], [-1.5, -3.0]])  # x' = -x + 0.8 z, z' = -3 z - 1.5 x
+
+
+@pytest.fixture(scope="module")
+def lag_system(tmp_path_factory) -> Path:
+    """two_lags.ssd beside resources/lag.fmu, a plain pythonfmu FMU built here."""
+    from pythonfmu.builder import FmuBuilder
+
+    folder = tmp_path_factory.mktemp("two_lags")
+    FmuBuilder.build_FMU(FIXTURES / "lag_fmu.py", dest=folder / "resources" / "lag.fmu")
+    shutil.copy(FIXTURES / "two_lags.ssd", folder / "two_lags.ssd")
+    return folder / "two_lags.ssd"
+
+
+def exact(t: float) -> np.ndarray:
+    """Closed-form state of the coupled lags at t, from x(0) = 1, z(0) = 0."""
+    w, v = np.linalg.eig(SYSTEM)
+    return np.real(v @ np.diag(np.exp(w * t)) @ np.linalg.solve(v, [1.0, 0.0]))
+
+
+def run(ssd: Path, algorithm: str, step: float, stop: float = 2.0, events=()):
+    structure = ssp.read(ssd)
+    slaves = {n: Slave(n, c.path) for n, c in structure.components.items()}
+    master = None
+    try:
+        ssp.check(structure, {n: s.md for n, s in slaves.items()})
+        master = Master(structure, slaves, MasterOptions(step=step, stop_time=stop,
+                                                          algorithm=algorithm))
+        params = {n: {k: p.value for k, p in c.parameters.items()}
+                  for n, c in structure.components.items()}
+        runner = scenario.ScenarioRunner(list(events), master, structure.units)
+        master.initialize(params)
+        rows = [(master.time, *master.values)]
+        for _ in range(round(stop / step)):
+            runner.apply(master.time, step)
+            master.step()
+            rows.append((master.time, *master.values))
+        cols = ["time", *master.columns]
+        return {c: np.array([r[i] for r in rows]) for i, c in enumerate(cols)}
+    finally:
+        (master.close() if master else [s.close() for s in slaves.values()])
+        structure.close()
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_coupled_lags_converge_to_the_exact_response(lag_system, algorithm):
+    """The error at t = 2 s against the closed form falls like the step (first order: the
+    coupling holds each input over a step) for both algorithms."""
+    errors = []
+    for h in (0.1, 0.05, 0.025, 0.0125):
+        r = run(lag_system, algorithm, h)
+        errors.append(float(np.hypot(r["A.y"][-1] - exact(2.0)[0], r["B.y"][-1] - exact(2.0)[1])))
+    ratios = np.array(errors[:-1]) / np.array(errors[1:])
+    assert np.all(ratios > 1.7) and np.all(ratios < 2.3), (errors, ratios)
+    assert errors[-1] < 2e-3
+
+
+def test_gauss_seidel_is_more_accurate_than_jacobi_here(lag_system):
+    """Gauss-Seidel uses the first FMU's new output at once: its error is smaller."""
+    gs = run(lag_system, "gauss-seidel", 0.05)
+    jac = run(lag_system, "jacobi", 0.05)
+    e = exact(2.0)
+    err_gs = np.hypot(gs["A.y"][-1] - e[0], gs["B.y"][-1] - e[1])
+    err_j = np.hypot(jac["A.y"][-1] - e[0], jac["B.y"][-1] - e[1])
+    assert err_gs < err_j
+
+
+def test_initial_values_and_the_whole_trajectory(lag_system):
+    """Outputs start at the initial states and follow the closed form all the way."""
+    r = run(lag_system, "gauss-seidel", 0.01)
+    assert r["A.y"][0] == 1.0 and r["B.y"][0] == 0.0
+    ref = np.array([exact(t) for t in r["time"]])
+    assert np.max(np.abs(r["A.y"] - ref[:, 0])) < 5e-3
+    assert np.max(np.abs(r["B.y"] - ref[:, 1])) < 5e-3
+
+
+def test_hold_event_overrides_a_connected_input(lag_system):
+    """Holding B.u at 0 from t = 1 s decouples B: it then decays freely, z ~ exp(-3 (t - 1))."""
+    events = [scenario.Event(1.0, "B", "u", "hold", 0.0)]
+    r = run(lag_system, "gauss-seidel", 0.01, events=events)
+    i1 = int(np.searchsorted(r["time"], 1.0))
+    tail = r["time"] >= 1.0 + 1e-9
+    expected = r["B.y"][i1] * np.exp(-3.0 * (r["time"][tail] - r["time"][i1]))
+    assert np.allclose(r["B.y"][tail], expected, rtol=1e-9, atol=1e-12)
+
+
+def test_events_on_outputs_and_unknown_variables_are_refused(lag_system):
+    """A scenario may only change inputs and tunable parameters, and names must exist."""
+    with pytest.raises(scenario.ScenarioError, match=r"A\.y.*only inputs"):
+        run(lag_system, "jacobi", 0.1, events=[scenario.Event(0.5, "A", "y", "set", 1.0)])
+    with pytest.raises(scenario.ScenarioError, match="no such variable"):
+        run(lag_system, "jacobi", 0.1, events=[scenario.Event(0.5, "A", "nope", "set", 1.0)])
+
+
+def test_step_order_puts_direct_feedthrough_sources_first(lag_system):
+    """Without declared feedthrough the preferred order stands; an unknown algorithm fails."""
+    structure = ssp.read(lag_system)
+    slaves = {n: Slave(n, c.path) for n, c in structure.components.items()}
+    try:
+        assert stepping_order(structure, slaves, ["B", "A"]) == ["B", "A"]
+        assert stepping_order(structure, slaves, None) == ["A", "B"]
+        with pytest.raises(SimulationError, match="algorithm"):
+            Master(structure, slaves, MasterOptions(algorithm="newton"))
+    finally:
+        for s in slaves.values():
+            s.close()
