@@ -68,6 +68,10 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("inspect", help="components, variables, connections and parameters of "
                                        "an .ssp, .ssd or .fmu")
     i.add_argument("path", metavar="SSP_OR_FMU")
+    from . import campaign, paper
+
+    paper.add_parser(sub)
+    campaign.add_parser(sub)
     return parser
 
 
@@ -147,7 +151,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return EXIT_USAGE
-    handlers = {"build": _build, "run": _run, "inspect": _inspect}
+    from . import campaign, paper
+
+    handlers = {"build": _build, "run": _run, "inspect": _inspect, "paper": paper.run_command,
+                "campaign": campaign.run_command}
     try:
         return handlers[args.command](args)
     except KeyboardInterrupt:

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
+import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -54,6 +56,7 @@ class RunOptions:
     progress: bool = True
     reference: str | None = None
     stop_on_ground: bool = True
+    keep_files: bool = True  # False: results stream to a temporary folder, removed at the end
     debug: bool = False
 
 
@@ -117,6 +120,8 @@ def _typed(text: str, v, units: dict, where: str):
                 raise ValueError
             return text.lower() in ("true", "1")
         return text
+    except ssp.SystemStructureError as err:
+        raise UsageError(str(err)) from None
     except ValueError:
         raise UsageError(f"{where}: '{text}' is not a valid {v.type}") from None
 
@@ -163,7 +168,12 @@ def _param(params: dict, comp: str, name: str, slaves: dict[str, Slave], default
 
 
 def _default_out() -> Path:
-    return Path("runs") / time.strftime("run-%Y%m%d-%H%M%S")
+    base = Path("runs") / time.strftime("run-%Y%m%d-%H%M%S")
+    path, k = base, 1
+    while path.exists():
+        k += 1
+        path = base.with_name(f"{base.name}-{k}")
+    return path
 
 
 def simulate(options: RunOptions | None = None, observers: list[Observer] | None = None,
@@ -178,7 +188,10 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
     structure = ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"])
     slaves: dict[str, Slave] = {}
     master = None
-    out_dir = Path(opt.out_dir) if opt.out_dir else _default_out()
+    if not opt.keep_files:
+        out_dir = Path(tempfile.mkdtemp(prefix="awes_run_"))
+    else:
+        out_dir = Path(opt.out_dir) if opt.out_dir else _default_out()
     status = "failed"
     recorder = Recorder()
     wall0 = time.perf_counter()
@@ -235,7 +248,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
             for o in obs:
                 o.finish()
     except Exception as err:
-        _write_failure(out_dir, str(err), sim_time, time.perf_counter() - wall0)
+        if opt.keep_files:
+            _write_failure(out_dir, str(err), sim_time, time.perf_counter() - wall0)
         raise
     finally:
         wall = time.perf_counter() - wall0
@@ -245,6 +259,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
             for s in slaves.values():
                 s.close()
         structure.close()
+        if not opt.keep_files:
+            shutil.rmtree(out_dir, ignore_errors=True)
 
     res = recorder.result()
     fault = ({"type": "rudder-stuck", "time_s": opt.fault_time, "value_deg": opt.fault_value_deg}
@@ -277,6 +293,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         fault=fault))
     if opt.reference:
         summary.update(reference_distances(res, Path(opt.reference), fault, summary))
+    if not opt.keep_files:
+        return RunResult(res, summary, None, params)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
     if opt.plots and len(res) > 1 and "loops_completed" in summary:

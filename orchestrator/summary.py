@@ -103,15 +103,18 @@ def distance_to_reference(res: np.ndarray, ref: np.ndarray, t_from: float,
                           duration: float) -> tuple[float, float]:
     """Average and maximum |p(t) - p_ref(t)| over [t_from, t_from + duration] (m).
 
-    Positions are compared at equal times; the reference is interpolated onto the run's times.
+    Positions are compared at equal times on the reference's time points. A run that ended early
+    (ground contact) is held at its last position for the rest of the window.
     """
-    t = res["time"]
+    t = ref["time"]
     sel = (t >= t_from - 1e-9) & (t <= t_from + duration + 1e-9)
     if not sel.any():
-        raise ValueError(f"no results between {t_from} s and {t_from + duration} s")
-    if ref["time"][-1] < t[sel][-1] - 1e-9:
-        raise ValueError("the reference run ends before the comparison window")
-    p = np.column_stack([res[f"aircraft.{a}"][sel] for a in "xyz"])
-    q = np.column_stack([np.interp(t[sel], ref["time"], ref[f"aircraft.{a}"]) for a in "xyz"])
+        raise ValueError(f"the reference has no results between {t_from} s and "
+                         f"{t_from + duration} s")
+    if res["time"][0] > t_from + 1e-9:
+        raise ValueError(f"the run starts after {t_from} s")
+    tw = t[sel]
+    p = np.column_stack([np.interp(tw, res["time"], res[f"aircraft.{a}"]) for a in "xyz"])
+    q = np.column_stack([ref[f"aircraft.{a}"][sel] for a in "xyz"])
     d = np.linalg.norm(p - q, axis=1)
     return float(d.mean()), float(d.max())

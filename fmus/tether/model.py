@@ -116,18 +116,22 @@ class TetherModel:
         return nodes, f_aircraft, f_winch, tension, e, L
 
     def _jacobians(self, tension, e, L, length: float):
-        """dF/dx and dF/dv of the node forces (3N x 3N) from the springs and dampers of taut
-        segments, and dF_N/dp_end (3 x 3), the last node's force against the aircraft end."""
+        """Iteration-matrix Jacobians (3N x 3N) and dF_N/dp_end (3 x 3).
+
+        Every segment contributes its axial stiffness k e e^T and damping c e e^T, slack or not,
+        plus the geometric stiffness (T/L)(I - e e^T) where it pulls. Counting slack segments
+        as taut is a deliberate W-method choice (ROS2 keeps second order with any matrix): the
+        matrix is formed once per communication step, and a segment that snaps taut during the
+        step must already be treated implicitly, or its 10^4 N/m spring blows the step up.
+        """
         p = self.p
-        n, seg = p.n_nodes, p.n_nodes + 1
-        rest = length / seg
-        k = seg * p.axial_stiffness / length
-        c = seg * p.damping
-        taut = (L > rest) & (tension > 0.0)
+        n = p.n_nodes
+        k = (n + 1) * p.axial_stiffness / length
+        c = (n + 1) * p.damping
         eet = e[:, :, None] * e[:, None, :]
         geo = (tension / np.maximum(L, 1e-12))[:, None, None] * (np.eye(3)[None] - eet)
-        kb = np.where(taut[:, None, None], k * eet + geo, 0.0)
-        cb = np.where(taut[:, None, None], c * eet, 0.0)
+        kb = k * eet + geo
+        cb = c * eet
         K = np.zeros((n, 3, n, 3))
         C = np.zeros((n, 3, n, 3))
         i = self._diag
@@ -169,7 +173,8 @@ class TetherModel:
         dT = np.where(taut, -self.p.axial_stiffness * (self.p.n_nodes + 1) * L / length**2, 0.0)
         df_seg = (dT * length_rate)[:, None] * e
         F_t = df_seg[1:] - df_seg[:-1]
-        F_t[-1] += move * (K_end @ end_vel)
+        if taut[-1]:  # a slack end segment transmits nothing, whatever the end does
+            F_t[-1] += move * (K_end @ end_vel)
         F_t = F_t.reshape(-1)
         for s in range(substeps):
             t0 = s * dt

@@ -1,0 +1,261 @@
+"""``awes-cosim campaign``: many paired fault runs, in parallel, on Dask.
+
+Run i draws, from a generator seeded by (campaign seed, i): a mean wind uniform in
+[wind_min, wind_max], a wind seed, and a phase on the loop. Its paired no-fault run flies first;
+the rudder then sticks at 0 deg at the first time after ``fault_after`` that the no-fault run
+passes that phase, with AFTC on (and, with ``--no-aftc-too``, off). Each pair is one task, so a
+row is complete when it lands in campaign.csv; an interrupted campaign restarted with the same
+folder skips the rows it already has. Every row carries the two commands that replay it alone.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .parallel import dask_client, run_one
+from .summary import distance_to_reference
+
+FIELDS = ["run", "wind_mps", "seed", "fault_time_s", "fault_phase_deg", "fault_position",
+          "status", "detected", "detection_delay_s", "false_alarm", "avg_distance_m",
+          "max_distance_m", "min_altitude_m", "ground_contact_time_s", "loop_period_s",
+          "no_aftc_avg_distance_m", "no_aftc_max_distance_m", "no_aftc_min_altitude_m",
+          "no_aftc_ground_contact_time_s", "replay_reference", "replay_fault"]
+COLUMNS = ("time", "aircraft.x", "aircraft.y", "aircraft.z", "controller.pos_L",
+           "controller.pos_M")
+POSITIONS = (("top", 0.0), ("descending", 90.0), ("bottom", 180.0), ("ascending", 270.0))
+
+
+def draw(campaign_seed: int, index: int, wind_min: float, wind_max: float) -> dict:
+    """The random choices of run ``index`` (reproducible from the two seeds)."""
+    rng = np.random.default_rng([campaign_seed, index])
+    return {"wind_mps": round(float(rng.uniform(wind_min, wind_max)), 3),
+            "seed": int(rng.integers(1, 2**31 - 1)),
+            "fault_phase_deg": round(float(rng.uniform(0.0, 360.0)), 2)}
+
+
+def phase_time(res: dict, phase_deg: float, after: float) -> float | None:
+    """First time after ``after`` at which the loop phase atan2(M, L) passes ``phase_deg``."""
+    t = res["time"]
+    phase = np.arctan2(res["controller.pos_M"], res["controller.pos_L"])
+    d = np.angle(np.exp(1j * (phase - math.radians(phase_deg))))
+    idx = np.flatnonzero((d[:-1] < 0) & (d[1:] >= 0) & (np.abs(d[:-1]) < 1.0) & (t[1:] > after))
+    return float(t[idx[0] + 1]) if len(idx) else None
+
+
+def nearest_position(phase_deg: float) -> str:
+    """bottom, ascending, top or descending: the nearest of the four points of Figs 14-17."""
+    return min(POSITIONS, key=lambda p: abs((phase_deg - p[1] + 180.0) % 360.0 - 180.0))[0]
+
+
+def replay_commands(row: dict, stop_time: float, out: str) -> tuple[str, str]:
+    """The two `awes-cosim run` commands that recompute a row alone."""
+    common = f"--wind {row['wind_mps']} --seed {row['seed']} --stop-time {stop_time:g} --no-plots"
+    ref = f"{out}/replay_{row['run']}_no_fault"
+    return (f"awes-cosim run {common} --fault none --out {ref}",
+            f"awes-cosim run {common} --fault rudder-stuck --fault-time {row['fault_time_s']} "
+            f"--reference {ref} --out {out}/replay_{row['run']}_fault")
+
+
+def pair_task(archive: bytes, run: int, choice: dict, stop_time: float, fault_after: float,
+              no_aftc_too: bool) -> dict:
+    """Worker task: the no-fault run, then the fault run(s) of one campaign row."""
+    common = {"wind": choice["wind_mps"], "seed": choice["seed"], "stop_time": stop_time,
+              "plots": False, "keep_files": False}
+    row = {"run": run, **choice}
+    ref = run_one(archive, {**common, "fault": "none"}, COLUMNS)
+    rs = ref["summary"]
+    row["false_alarm"] = rs.get("false_alarm")
+    row["loop_period_s"] = rs.get("loop_period_s")
+    if rs["status"] != "completed" or rs.get("loop_period_s") is None:
+        return {**row, "status": f"no-fault run {rs['status']}: {rs.get('error', 'no loops')}"}
+    tf = phase_time(ref["columns"], choice["fault_phase_deg"], fault_after)
+    if tf is None:
+        return {**row, "status": "no-fault run never reached the fault phase"}
+    row.update(fault_time_s=tf, fault_position=nearest_position(choice["fault_phase_deg"]))
+    period = rs["loop_period_s"]
+    for aftc, prefix in ((True, ""), (False, "no_aftc_")) if no_aftc_too else ((True, ""),):
+        run_ = run_one(archive, {**common, "fault": "rudder-stuck", "fault_time": tf,
+                                 "aftc": aftc}, COLUMNS)
+        s, cols = run_["summary"], run_["columns"]
+        if s["status"] == "failed":
+            return {**row, "status": f"fault run failed: {s.get('error')}"}
+        avg, mx = distance_to_reference(cols, ref["columns"], tf, period)
+        after = cols["time"] >= tf
+        row[f"{prefix}avg_distance_m"] = avg
+        row[f"{prefix}max_distance_m"] = mx
+        row[f"{prefix}min_altitude_m"] = float(-cols["aircraft.z"][after].max())
+        row[f"{prefix}ground_contact_time_s"] = s.get("ground_contact_time_s")
+        if aftc:
+            row["detected"] = s["fault_detected_time_s"] is not None
+            row["detection_delay_s"] = s["detection_delay_s"]
+            row["status"] = s["status"]
+    return row
+
+
+def _read_done(path: Path) -> dict[int, dict]:
+    if not path.exists():
+        return {}
+    with path.open() as f:
+        return {int(r["run"]): r for r in csv.DictReader(f) if r.get("run")}
+
+
+def _cell(v):
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return "" if v is None else v
+
+
+def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None = None,
+                 seed: int = 2026, wind_min: float = 8.0, wind_max: float = 14.0,
+                 stop_time: float = 70.0, fault_after: float = 30.0,
+                 no_aftc_too: bool = False, progress: bool = True) -> list[dict]:
+    """Run (or resume) a campaign; rows stream into ``out/campaign.csv``. Returns all rows."""
+    from .simulation import RunOptions, resolve_structure
+
+    if runs < 1:
+        raise ValueError(f"--runs must be at least 1, got {runs}")
+    if not 0 < wind_min <= wind_max:
+        raise ValueError(f"wind range {wind_min}-{wind_max} m/s is not valid")
+    out.mkdir(parents=True, exist_ok=True)
+    table = out / "campaign.csv"
+    settings = {"seed": seed, "wind_min": wind_min, "wind_max": wind_max,
+                "stop_time": stop_time, "fault_after": fault_after, "no_aftc_too": no_aftc_too}
+    settings_file = out / "campaign.json"
+    if settings_file.exists() and table.exists():
+        before = json.loads(settings_file.read_text())
+        if before != settings:
+            raise ValueError(f"{out}: holds a campaign with other settings {before}; use "
+                             "another --out")
+    settings_file.write_text(json.dumps(settings, indent=2) + "\n")
+    done = _read_done(table)
+    todo = [i for i in range(runs) if i not in done]
+    archive = resolve_structure(RunOptions()).read_bytes()
+    new_file = not table.exists()
+    bar = _Bar(len(todo), enabled=progress)
+    with table.open("a", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
+        if new_file:
+            writer.writeheader()
+            f.flush()
+        if todo:
+            from dask.distributed import as_completed
+
+            with dask_client(workers, scheduler) as client:
+                shared = client.scatter(archive, broadcast=True)
+                futures = [client.submit(pair_task, shared, i,
+                                         draw(seed, i, wind_min, wind_max), stop_time,
+                                         fault_after, no_aftc_too, pure=False) for i in todo]
+                for fut in as_completed(futures):
+                    row = fut.result()
+                    if row.get("fault_time_s") is not None:
+                        row["replay_reference"], row["replay_fault"] = replay_commands(
+                            row, stop_time, str(out))
+                    writer.writerow({k: _cell(row.get(k)) for k in FIELDS})
+                    f.flush()
+                    done[row["run"]] = {k: _cell(row.get(k)) for k in FIELDS}
+                    bar.step()
+    bar.close()
+    rows = [done[i] for i in sorted(done) if i < runs]
+    plot_campaign(rows, out, no_aftc_too)
+    return rows
+
+
+class _Bar:
+    def __init__(self, total: int, enabled: bool):
+        self.total, self.n = total, 0
+        self.enabled = enabled and sys.stderr.isatty() and total > 0
+        self.t0 = time.perf_counter()
+        self.step(0)
+
+    def step(self, k: int = 1) -> None:
+        self.n += k
+        if self.enabled:
+            frac = self.n / self.total
+            sys.stderr.write(f"\r[{'#' * int(30 * frac):30s}] {self.n}/{self.total} runs "
+                             f"({time.perf_counter() - self.t0:.0f} s)")
+            sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def _num(rows, key):
+    out = []
+    for r in rows:
+        try:
+            out.append(float(r[key]))
+        except (KeyError, TypeError, ValueError):
+            out.append(math.nan)
+    return np.array(out)
+
+
+def plot_campaign(rows: list[dict], out: Path, no_aftc_too: bool) -> None:
+    """Detection delay and maximum distance against wind speed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not rows:
+        return
+    wind = _num(rows, "wind_mps")
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
+    axes[0].scatter(wind, _num(rows, "detection_delay_s"), s=14)
+    axes[0].set(xlabel="mean wind (m/s)", ylabel="detection delay (s)",
+                title="Rudder fault detection delay")
+    axes[1].scatter(wind, _num(rows, "max_distance_m"), s=14, label="AFTC")
+    if no_aftc_too:
+        axes[1].scatter(wind, _num(rows, "no_aftc_max_distance_m"), s=14, marker="x",
+                        label="no AFTC")
+        axes[1].set_yscale("log")
+    axes[1].set(xlabel="mean wind (m/s)", ylabel="max distance over one loop (m)",
+                title="Distance to the no-fault path")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=8)
+    fig.savefig(out / "campaign.png", dpi=110)
+    plt.close(fig)
+
+
+def add_parser(sub) -> None:
+    """The `campaign` subcommand."""
+    p = sub.add_parser("campaign", help="paired no-fault/fault runs at random wind and fault "
+                                        "phase, in parallel (Dask)")
+    p.add_argument("--runs", type=int, default=40, metavar="N", help="rows (default 40)")
+    p.add_argument("--workers", type=int, default=2, metavar="N",
+                   help="local worker processes (default 2)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on this Dask scheduler (tcp://host:8786) instead")
+    p.add_argument("--out", default="campaign", metavar="DIR",
+                   help="output folder; rerun with the same folder to resume")
+    p.add_argument("--seed", type=int, default=2026, help="campaign seed (default 2026)")
+    p.add_argument("--wind-min", type=float, default=8.0, metavar="M_PER_S")
+    p.add_argument("--wind-max", type=float, default=14.0, metavar="M_PER_S")
+    p.add_argument("--stop-time", type=float, default=70.0, metavar="S")
+    p.add_argument("--fault-after", type=float, default=30.0, metavar="S",
+                   help="earliest fault time (default 30 s, after the start-up transient)")
+    p.add_argument("--no-aftc-too", action="store_true",
+                   help="also run every fault without AFTC")
+
+
+def run_command(args) -> int:
+    """Handler of `awes-cosim campaign`."""
+    rows = run_campaign(Path(args.out), args.runs, args.workers, args.scheduler, args.seed,
+                        args.wind_min, args.wind_max, args.stop_time, args.fault_after,
+                        args.no_aftc_too, progress=True)
+    ok = [r for r in rows if r.get("status") == "completed"]
+    det = [r for r in ok if r.get("detected") == "True"]
+    fa = [r for r in rows if r.get("false_alarm") == "True"]
+    mx = _num(ok, "max_distance_m")
+    print(f"{len(rows)} rows: {len(ok)} completed, {len(det)} detected, {len(fa)} false alarms;"
+          f" max distance {np.nanmax(mx) if len(mx) else float('nan'):.1f} m "
+          f"(results in {args.out}/campaign.csv)")
+    return 0 if len(ok) == len(rows) else 1

@@ -1,0 +1,110 @@
+"""Figures 8-17 of the paper, drawn from this co-simulation's runs."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from .plots import trajectory_3d
+
+DEG = 180.0 / math.pi
+REF_STYLE = {"color": "0.55", "lw": 3.0}
+SCENARIOS = (("no failure", REF_STYLE), ("failure without AFTC", {"color": "tab:red", "lw": 1.0}),
+             ("failure with AFTC", {"color": "k", "lw": 1.0}))
+POINT_COLORS = {"I": "tab:blue", "II": "tab:orange", "III": "tab:green", "IV": "tab:purple"}
+
+
+def _save(fig, path: Path) -> None:
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _three(out: Path, name: str, title: str, ylabel: str, series, fault_time: float,
+           hline=None) -> None:
+    fig, ax = plt.subplots(figsize=(8, 3.4), constrained_layout=True)
+    for (label, style), (t, y) in zip(SCENARIOS, series, strict=True):
+        ax.plot(t, y, label=label, **style)
+    if hline is not None:
+        ax.axhline(hline[0], color="tab:brown", ls="--", lw=1, label=hline[1])
+    ax.axvline(fault_time, color="tab:red", ls=":", lw=1, label="fault")
+    ax.set(xlabel="time (s)", ylabel=ylabel, title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    _save(fig, out / name)
+
+
+def draw_all(out: Path, ref: dict, runs: dict, table: list[dict], points: dict,
+             period: float) -> None:
+    """Write fig08 ... fig17 into ``out``."""
+    out = Path(out)
+    tf = points["bottom"]
+    no_aftc = runs.get(("project", "I", "bottom", False))
+    aftc = runs.get(("project", "I", "bottom", True))
+    if no_aftc is None or aftc is None:
+        return
+    three = (ref, no_aftc, aftc)
+    _three(out, "fig08_rudder.png", "Fig. 8: rudder deflection", "delta_r (deg)",
+           [(r["time"], r["aircraft.rudder"] * DEG) for r in three], tf)
+    _three(out, "fig10_altitude.png", "Fig. 10: altitude", "height (m)",
+           [(r["time"], -r["aircraft.z"]) for r in three], tf)
+    _three(out, "fig11_residual.png", "Fig. 11: filtered R_2-norm of the residuals",
+           "R_2-norm (rad/s^2)", [(r["time"], r["controller.residual_filtered"]) for r in three],
+           tf, hline=(10.0, "threshold"))
+    trajectory_3d([(ref, "no failure", REF_STYLE),
+                   (no_aftc, "rudder failure, no AFTC", {"color": "k", "lw": 0.8})],
+                  out / "fig09_trajectory_no_aftc.png", "Fig. 9: without AFTC")
+    trajectory_3d([(ref, "no failure", REF_STYLE),
+                   (aftc, "rudder failure, AFTC", {"color": "k", "lw": 0.8})],
+                  out / "fig12_trajectory_aftc.png", "Fig. 12: with AFTC")
+
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True, constrained_layout=True)
+    t = aftc["time"]
+    for ax, axis in zip(axes, "xyz", strict=True):
+        ax.plot(t, aftc[f"aircraft.surface_moment_{axis}"], label="surfaces", lw=1.0)
+        ax.plot(t, aftc[f"controller.desired_moment_{axis}"], label="desired M_d", lw=1.0)
+        ax.plot(t, aftc[f"aircraft.rotor_moment_{axis}"], label="rotors", lw=0.8)
+        ax.axvline(tf, color="tab:red", ls=":", lw=1)
+        ax.set_ylabel(f"M_{axis} (N m)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8, ncol=3)
+    axes[0].set_title("Fig. 13: moments about the body axes, rudder failure with AFTC")
+    axes[-1].set_xlabel("time (s)")
+    axes[-1].set_xlim(tf - 5, min(t[-1], tf + 25))
+    _save(fig, out / "fig13_moments.png")
+
+    for aftc_on, fig_no in ((False, 14), (True, 15)):
+        fig, ax = plt.subplots(figsize=(8, 3.6), constrained_layout=True)
+        ax.plot(ref["time"], -ref["aircraft.z"], label="no failure", **REF_STYLE)
+        for label, name in (("I", "bottom"), ("II", "ascending"), ("III", "top"),
+                            ("IV", "descending")):
+            r = runs.get(("project", label, name, aftc_on))
+            if r is not None:
+                ax.plot(r["time"], -r["aircraft.z"], color=POINT_COLORS[label], lw=1.0,
+                        label=f"{label} {name} ({points[name]:.1f} s)")
+        ax.set(xlabel="time (s)", ylabel="height (m)",
+               title=f"Fig. {fig_no}: altitude, rudder fault {'with' if aftc_on else 'without'}"
+                     " AFTC")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, ncol=2)
+        _save(fig, out / f"fig{fig_no}_altitude_{'aftc' if aftc_on else 'no_aftc'}.png")
+
+    for aftc_on, fig_no in ((False, 16), (True, 17)):
+        rows = [r for r in table if r["aftc"] == aftc_on and "avg_distance_m" in r]
+        fig, ax = plt.subplots(figsize=(6, 3.4), constrained_layout=True)
+        x = np.arange(len(rows))
+        ax.bar(x - 0.2, [r["avg_distance_m"] for r in rows], 0.4, label="average")
+        ax.bar(x + 0.2, [r["max_distance_m"] for r in rows], 0.4, label="maximum")
+        ax.set_xticks(x, [f"{r['point']}\n{r['position']}" for r in rows])
+        ax.set(ylabel="distance (m)",
+               title=f"Fig. {fig_no}: distance to the no-failure path over one loop "
+                     f"({period:.1f} s), {'with' if aftc_on else 'without'} AFTC")
+        ax.title.set_fontsize(9)
+        ax.grid(alpha=0.3, axis="y")
+        ax.legend(fontsize=8)
+        _save(fig, out / f"fig{fig_no}_distance_{'aftc' if aftc_on else 'no_aftc'}.png")

@@ -1,0 +1,76 @@
+"""Running many simulations at once on Dask (a LocalCluster here, a real cluster elsewhere).
+
+One code path for both: local runs start a ``dask.distributed.LocalCluster`` of worker processes
+(one thread each: the FMUs are not thread-safe), remote runs connect to a scheduler address. The
+system structure travels to the workers as bytes, scattered once; each worker writes it to a local
+file, so workers need awes-cosim installed but no shared file system.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+_MATERIALIZED: dict[str, str] = {}
+
+
+@contextlib.contextmanager
+def dask_client(workers: int = 2, scheduler: str | None = None):
+    """A dask.distributed Client: to ``scheduler`` if given, else to a fresh LocalCluster."""
+    import logging
+
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        client = Client(scheduler)
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    cluster = LocalCluster(n_workers=max(1, int(workers)), threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=logging.ERROR)
+    client = Client(cluster)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+
+
+def materialize(archive: bytes) -> str:
+    """Write an .ssp archive received as bytes to this process's temp folder (once)."""
+    key = hashlib.sha256(archive).hexdigest()[:16]
+    path = _MATERIALIZED.get(key)
+    if path is None or not os.path.exists(path):
+        folder = Path(tempfile.gettempdir()) / f"awes_cosim_{os.getpid()}"
+        folder.mkdir(exist_ok=True)
+        path = str(folder / f"system_{key}.ssp")
+        tmp = path + ".tmp"
+        Path(tmp).write_bytes(archive)
+        os.replace(tmp, path)
+        _MATERIALIZED[key] = path
+    return path
+
+
+TRAJECTORY = ("time", "aircraft.x", "aircraft.y", "aircraft.z")
+
+
+def run_one(archive: bytes, options: dict, columns: tuple[str, ...] = TRAJECTORY) -> dict:
+    """Worker task: one simulate() run; returns its summary and the requested columns."""
+    from .simulation import RunOptions, simulate
+
+    opt = RunOptions(**{**options, "structure": materialize(archive), "progress": False})
+    try:
+        result = simulate(opt)
+    except Exception as err:
+        return {"summary": {"status": "failed", "error": " ".join(str(err).split())},
+                "columns": {}}
+    res = result.results
+    return {"summary": result.summary,
+            "columns": {c: np.asarray(res[c]) for c in columns if c in res.dtype.names}}

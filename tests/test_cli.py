@@ -1,0 +1,135 @@
+"""The command line as a user meets it: help, short runs, one-line errors, inspect."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+
+from orchestrator.observers import Observer
+from orchestrator.simulation import simulate
+
+
+def cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=600)
+
+
+def test_help_lists_the_commands_and_run_options():
+    """--help of the program and of `run` name every command and the issue's options."""
+    top = cli("--help")
+    assert top.returncode == 0
+    for command in ("build", "run", "inspect", "paper", "campaign"):
+        assert command in top.stdout
+    run = cli("run", "--help")
+    for option in ("--variant", "--wind", "--turbulence", "--seed", "--stop-time", "--step",
+                   "--fault", "--fault-time", "--fault-value", "--no-aftc", "--set",
+                   "--scenario", "--out", "--no-plots", "--reference"):
+        assert option in run.stdout
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--set", "nonsense"], "--set 'nonsense': expected component.parameter=value"),
+    (["--set", "controller.nope=1"], "--set controller.nope=1: controller has no variable 'nope'"),
+    (["--set", "controller.k_c=abc"], "--set controller.k_c=abc: 'abc' is not a valid Real"),
+    (["--set", "pilot.k_c=1"], "--set pilot.k_c=1: no component 'pilot'"),
+    (["--variant", "bogus"], "--variant bogus: no such variant"),
+    (["--scenario", "missing.toml"], "missing.toml: cannot read scenario"),
+    (["missing.ssp"], "missing.ssp: no such file"),
+    (["--set", "controller.elevator_trim=-5m"], "unit 'm' cannot be converted to 'rad'"),
+])
+def test_bad_input_gets_one_clear_line_and_exit_code_2(built, tmp_path, args, message):
+    """No traceback, one line on stderr naming the option and value, exit code 2."""
+    out = cli("run", "--stop-time", "0.1", "--out", str(tmp_path / "r"), *args)
+    assert out.returncode == 2, out.stderr
+    lines = [ln for ln in out.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("awes-cosim: error: "), out.stderr
+    assert message in lines[0]
+    assert "Traceback" not in out.stderr
+
+
+def test_a_failing_fmu_is_reported_in_one_line_and_summary(built, tmp_path):
+    """An FMU error names the component, the FMI call and the FMU's own message (exit 1), and
+    the run folder says status failed."""
+    out = cli("run", "--stop-time", "1", "--out", str(tmp_path / "r"), "--set",
+              "tether.n_nodes=0")
+    assert out.returncode == 1
+    line = out.stderr.strip()
+    assert "\n" not in line
+    assert "tether: enterInitializationMode failed" in line and "n_nodes" in line
+    assert json.loads((tmp_path / "r" / "summary.json").read_text())["status"] == "failed"
+    debug = cli("--debug", "run", "--stop-time", "1", "--out", str(tmp_path / "d"), "--set",
+                "tether.n_nodes=0")
+    assert "Traceback" in debug.stderr
+
+
+def test_a_short_run_writes_results_and_summary(built, tmp_path):
+    """results.csv has time and component.variable columns (aircraft.x/y/z in frame A),
+    summary.json the figures, and the report names the folder."""
+    out = cli("run", "--stop-time", "2", "--fault", "none", "--no-plots", "--out",
+              str(tmp_path / "r"))
+    assert out.returncode == 0, out.stderr
+    assert str(tmp_path / "r") in out.stdout
+    with (tmp_path / "r" / "results.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert {"time", "aircraft.x", "aircraft.y", "aircraft.z", "tether.ground_force"} <= set(rows[0])
+    assert float(rows[-1]["time"]) == pytest.approx(2.0)
+    assert float(rows[0]["aircraft.z"]) < -100.0  # Z down: the aircraft starts above 100 m
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    for key in ("status", "sim_time_s", "wall_time_s", "real_time_factor", "wind_mean_mps",
+                "seed", "fault", "aftc_enabled", "fault_detected_time_s", "loops_completed",
+                "loop_period_s", "radius_setpoint_m", "mean_radius_m", "radius_rms_error_m",
+                "h_min_m", "min_altitude_m", "min_altitude_after_first_loop_m",
+                "force_setpoint_N", "mean_ground_tether_force_N", "mean_reel_out_speed_mps",
+                "mean_mechanical_power_W", "max_rotor_speed_before_detection_rpm"):
+        assert key in s
+    assert s["status"] == "completed" and s["fault"] is None
+
+
+def test_inspect_lists_components_connections_parameters_and_variables(built):
+    """inspect of the .ssp and of one .fmu."""
+    out = cli("inspect", str(built["ssp:SystemStructure"]))
+    assert out.returncode == 0, out.stderr
+    for text in ("components:", "aircraft.x", "-> tether.aircraft_x", "controller.k_c",
+                 "parameters/controller.ssv", "rudder_stuck"):
+        assert text in out.stdout
+    fmu = cli("inspect", str(built["fmu:winch"]))
+    assert "speed_ref" in fmu.stdout and "input" in fmu.stdout and "m/s" in fmu.stdout
+
+
+class _Interrupt(Observer):
+    def update(self, t, values):
+        if t >= 1.0:
+            raise KeyboardInterrupt
+
+
+def test_an_interrupted_run_keeps_its_results_and_frees_the_fmus(built, tmp_path):
+    """Ctrl-C mid-run: status interrupted, results.csv readable up to the interruption."""
+    r = simulate(stop_time=5.0, fault="none", out_dir=str(tmp_path / "r"), plots=False,
+                 progress=False, observers=[_Interrupt()])
+    assert r.summary["status"] == "interrupted"
+    assert r.summary["sim_time_s"] == pytest.approx(1.0)
+    with (tmp_path / "r" / "results.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert float(rows[-1]["time"]) == pytest.approx(1.0)
+    again = simulate(stop_time=0.5, fault="none", out_dir=str(tmp_path / "s"), plots=False,
+                     progress=False)
+    assert again.summary["status"] == "completed"
+
+
+def test_scenario_file_events_and_command_line_fault(built, tmp_path):
+    """A TOML scenario sticks the rudder at 3 deg at 1 s; the applied rudder holds 3 deg."""
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('[[event]]\ntime = 1.0\nvariable = "aircraft.rudder_stuck_angle"\n'
+                        'value = 3.0\nunit = "deg"\n\n[[event]]\ntime = 1.0\n'
+                        'variable = "aircraft.rudder_stuck"\nvalue = true\n')
+    r = simulate(stop_time=2.0, fault="none", scenario_file=str(scenario), plots=False,
+                 progress=False, out_dir=str(tmp_path / "r"))
+    t = r.results["time"]
+    rudder = r.results["aircraft.rudder"][t > 1.01]
+    assert rudder == pytest.approx(3.0 * 3.141592653589793 / 180, rel=1e-12)
+    assert [e["variable"] for e in r.summary["scenario"]] == ["aircraft.rudder_stuck_angle",
+                                                               "aircraft.rudder_stuck"]

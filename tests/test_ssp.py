@@ -1,0 +1,124 @@
+"""System structures: the built .ssp archives are valid SSP 1.0 and the checker catches errors."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import zipfile
+from pathlib import Path
+
+import fmpy
+import pytest
+from fmpy.ssp.ssd import read_ssd
+
+from orchestrator import ssp
+from orchestrator.build import BUILD_DIR, SSP_SOURCE
+
+VARIANTS = sorted(p.stem for p in SSP_SOURCE.glob("*.ssd"))
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_fmpy_reads_every_built_archive_with_validation(built, variant):
+    """fmpy.ssp.ssd.read_ssd validates the .ssd and its .ssv files against the SSP schemas."""
+    ssd = read_ssd(str(built[f"ssp:{variant}"]), validate=True)
+    names = {e.name for e in ssd.system.elements}
+    assert names == {"aircraft", "tether", "winch", "wind", "controller"}
+    with zipfile.ZipFile(built[f"ssp:{variant}"]) as zf:
+        members = set(zf.namelist())
+    assert {f"resources/{n}.fmu" for n in names} <= members
+
+
+def test_variants_differ_only_by_the_recovery_switch(built):
+    """no_aftc is the nominal system with aftc_enabled = false and nothing else."""
+    params = {}
+    for variant in ("SystemStructure", "no_aftc"):
+        with ssp.read(built[f"ssp:{variant}"]) as s:
+            params[variant] = {(c, k): p.value for c, comp in s.components.items()
+                               for k, p in comp.parameters.items()}
+    diff = {k for k in params["SystemStructure"] if params["SystemStructure"][k]
+            != params["no_aftc"][k]}
+    assert diff == {("controller", "aftc_enabled")}
+    assert params["no_aftc"][("controller", "aftc_enabled")] is False
+
+
+def test_parameter_units_are_converted_to_the_fmus_units(built):
+    """Table 3's -5 deg, Table 2's 5000 rpm and 12.3056 deg arrive in rad and rad/s."""
+    with ssp.read(built["ssp:SystemStructure"]) as s:
+        mds = {n: fmpy.read_model_description(str(c.path)) for n, c in s.components.items()}
+        ssp.check(s, mds)
+        ctl = s.components["controller"].parameters
+        assert ctl["elevator_trim"].value == pytest.approx(-5 * 3.141592653589793 / 180)
+        assert ctl["omega_max"].value == pytest.approx(5000 * 2 * 3.141592653589793 / 60)
+        assert s.components["aircraft"].parameters["rotor_theta0"].value == pytest.approx(
+            0.214774, rel=1e-5)
+
+
+def _mutated(tmp_path: Path, edit) -> Path:
+    """A copy of the nominal .ssd (with its parameter sets) after a text edit."""
+    folder = tmp_path / "ssp"
+    shutil.copytree(SSP_SOURCE, folder)
+    path = folder / "SystemStructure.ssd"
+    path.write_text(edit(path.read_text()))
+    return path
+
+
+def _check(path: Path):
+    with ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"]) as s:
+        mds = {n: fmpy.read_model_description(str(c.path)) for n, c in s.components.items()}
+        ssp.check(s, mds)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda t: t.replace('startConnector="x" endElement="tether"',
+                         'startConnector="xx" endElement="tether"'),
+     r"SystemStructure\.ssd:\d+: connection aircraft\.xx -> tether\.aircraft_x: 'aircraft' has "
+     r"no connector 'xx'"),
+    (lambda t: t.replace('<ssd:Connector name="ground_force" kind="input"><ssc:Real unit="N"/>',
+                         '<ssd:Connector name="ground_force" kind="input"><ssc:Real unit="m"/>'),
+     r"connector 'controller\.ground_force': unit 'm' cannot be converted to 'N'"),
+    (lambda t: t.replace('startElement="tether" startConnector="ground_force" '
+                         'endElement="controller" endConnector="ground_force"',
+                         'startElement="tether" startConnector="force_x" '
+                         'endElement="controller" endConnector="ground_force"/>\n'
+                         '      <ssd:Connection startElement="tether" '
+                         'startConnector="ground_force" endElement="controller" '
+                         'endConnector="ground_force"'),
+     r"input 'controller\.ground_force' is already driven by tether\.force_x"),
+    (lambda t: t.replace('<ssd:Connector name="x" kind="input">',
+                         '<ssd:Connector name="x" kind="output">', 1),
+     r"connector 'controller\.x': declared output but the FMU's variable is input"),
+    (lambda t: t.replace('<ssd:System name="awes">', '<ssd:System name="awes" bogus="1">'),
+     r"SystemStructure\.ssd:\d+: schema violation: .*bogus"),
+    (lambda t: t.replace('source="resources/winch.fmu"', 'source="resources/winch2.fmu"'),
+     r"FMU 'resources/winch2\.fmu' not found"),
+])
+def test_the_checker_names_the_file_line_and_variable(tmp_path, built, edit, message):
+    """Broken structures fail with one line naming where and what."""
+    path = _mutated(tmp_path, edit)
+    with pytest.raises(ssp.SystemStructureError) as err:
+        _check(path)
+    text = str(err.value)
+    assert "\n" not in text
+    assert re.search(message, text), text
+
+
+def test_a_bad_parameter_value_names_its_file_and_line(tmp_path, built):
+    """A value that is not a number is reported with the .ssv file and line."""
+    path = _mutated(tmp_path, lambda t: t)
+    ssv = path.parent / "parameters" / "controller.ssv"
+    text = re.sub(r'(name="k_c"[^>]*><ssv:Real value=")[^"]*', r"\1fast", ssv.read_text())
+    ssv.write_text(text)
+    with pytest.raises(ssp.SystemStructureError, match=r"controller\.ssv:\d+: schema violation"):
+        _check(path)
+
+
+def test_an_unconnected_input_without_start_value_is_refused(tmp_path, built):
+    """Every input is connected or has a start value (all of this project's inputs do, so a
+    start-less input is simulated by removing the start from a copy of the model description)."""
+    with ssp.read(SSP_SOURCE / "SystemStructure.ssd", fmu_dirs=[BUILD_DIR / "fmus"]) as s:
+        mds = {n: fmpy.read_model_description(str(c.path)) for n, c in s.components.items()}
+        s.connections = [c for c in s.connections if c.end != ("winch", "speed_ref")]
+        next(v for v in mds["winch"].modelVariables if v.name == "speed_ref").start = None
+        with pytest.raises(ssp.SystemStructureError,
+                           match=r"input 'winch\.speed_ref' is neither connected nor has a start"):
+            ssp.check(s, mds)

@@ -1,0 +1,392 @@
+"""Lumped-mass tether of section 2.1 (fmus/tether/model.py).
+
+Frame A: X downwind, Z down, ground station at the origin, gravity along +Z. F_aircraft acts on the
+aircraft, F_winch on the winch.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from fmus.tether.model import TetherModel, TetherParams, rest_length_for_tension
+
+RHO = 1.225
+ZERO = np.zeros(3)
+
+
+def total_stiffness(p: TetherParams, length: float) -> float:
+    """K_t = F_bar / (eps_bar l_t), paper section 2.1."""
+    return p.breaking_load / (p.breaking_strain * length)
+
+
+def continuous_catenary_sag(span: float, length: float) -> float:
+    """Mid-span sag of an inextensible uniform chain, ends level: L = 2a sinh(S/2a)."""
+    lo, hi = 1e-3 * span, 1e6 * span
+    for _ in range(200):
+        a = 0.5 * (lo + hi)
+        if 2.0 * a * math.sinh(span / (2.0 * a)) > length:
+            lo = a
+        else:
+            hi = a
+    return a * (math.cosh(span / (2.0 * a)) - 1.0)
+
+
+def lumped_catenary(span: float, length: float, p: TetherParams) -> np.ndarray:
+    """Static node positions of N_t equal point masses joined by N_t + 1 elastic segments between
+    level ends (independent of the model): the horizontal tension H is the same in every segment,
+    the vertical one drops by one node weight at each node, and a segment of tension T is
+    (1 + T/EA) times its rest length; H is found by shooting on the span."""
+    n = p.n_nodes
+    seg = n + 1
+    s0 = length / seg
+    w = p.mass_per_length * s0 * p.g  # weight of one node
+    vertical = w * (n / 2.0 - np.arange(seg))  # >0: the segment descends (Z down)
+
+    def geometry(h_tension):
+        t = np.hypot(h_tension, vertical)
+        s = s0 * (1.0 + t / p.axial_stiffness)
+        return s * h_tension / t, s * vertical / t
+
+    lo, hi = 1e-9, 1e9
+    for _ in range(300):
+        h_tension = math.sqrt(lo * hi)
+        if geometry(h_tension)[0].sum() < span:
+            lo = h_tension
+        else:
+            hi = h_tension
+    dx, dz = geometry(h_tension)
+    return np.column_stack([np.cumsum(dx)[:-1], np.zeros(n), np.cumsum(dz)[:-1]])
+
+
+def rotate_about_x(pos: np.ndarray, angle: float) -> np.ndarray:
+    """Rotate node positions about the X axis (the chord of a level span through the origin)."""
+    c, s = math.cos(angle), math.sin(angle)
+    return np.column_stack([pos[:, 0], pos[:, 1] * c - pos[:, 2] * s,
+                            pos[:, 1] * s + pos[:, 2] * c])
+
+
+# ------------------------------------------------------------------------------ statics
+
+
+def test_slack_tether_transfers_no_force():
+    """A tether shorter than its unstretched length, at rest, carries no tension at all."""
+    p = TetherParams(g=0.0, drag_enabled=False)
+    model = TetherModel(p)
+    length = 120.0
+    end = np.array([60.0, 10.0, -80.0])
+    end *= 0.9 * length / np.linalg.norm(end)
+    model.straight(end, ZERO)
+    nodes, fa, fw, tension, _, _ = model.segment_forces(model.pos, model.vel, end, ZERO, length,
+                                                        0.0, ZERO, RHO)
+    assert np.all(tension == 0.0)
+    assert np.all(nodes == 0.0)
+    assert np.all(fa == 0.0) and np.all(fw == 0.0)
+    fa, fw = model.end_forces(end, ZERO, length, 0.0, ZERO, RHO)
+    assert np.all(fa == 0.0) and np.all(fw == 0.0)
+
+
+def test_tether_cannot_push():
+    """A just-taut tether whose end rushes towards the ground cannot push the aircraft away."""
+    p = TetherParams(g=0.0, drag_enabled=False)
+    model = TetherModel(p)
+    length = 100.0
+    e = np.array([0.6, 0.0, -0.8])
+    end = e * length * (1.0 + 1e-4)  # spring alone would pull with EA 1e-4 = 13 N
+    model.straight(end, ZERO)  # nodes at rest
+    inward = -5.0 * e  # the damper alone would push with c_t,e * 5 m/s = 1650 N
+    _, fa, fw, tension, _, _ = model.segment_forces(model.pos, model.vel, end, inward, length,
+                                                    0.0, ZERO, RHO)
+    assert np.all(tension >= 0.0)
+    assert tension[-1] == 0.0  # the end segment goes slack instead of pushing
+    fa, fw = model.end_forces(end, inward, length, 0.0, ZERO, RHO)
+    assert np.allclose(fa, 0.0, atol=1e-12)
+    # the first segment is still stretched and at rest: it pulls the winch towards the aircraft
+    assert fw @ e > 0.0
+
+
+@pytest.mark.parametrize("n_nodes", [4, 20])
+@pytest.mark.parametrize("length", [100.0, 250.0])
+def test_taut_straight_tether_pulls_with_total_stiffness(n_nodes, length):
+    """A straight tether stretched by dL pulls both ends with K_t dL along the chord, any N_t."""
+    p = TetherParams(n_nodes=n_nodes, g=0.0, drag_enabled=False)
+    model = TetherModel(p)
+    e = np.array([60.0, 20.0, -80.0])
+    e /= np.linalg.norm(e)
+    stretch = 0.5  # m
+    end = e * (length + stretch)
+    model.straight(end, ZERO)
+    pull = total_stiffness(p, length) * stretch  # 667 N at 100 m, 267 N at 250 m
+    fa, fw = model.end_forces(end, ZERO, length, 0.0, ZERO, RHO)
+    np.testing.assert_allclose(fa, -pull * e, rtol=1e-9, atol=1e-9 * pull)  # towards the ground
+    np.testing.assert_allclose(fw, pull * e, rtol=1e-9, atol=1e-9 * pull)  # towards the aircraft
+    nodes, fa2, fw2, tension, _, _ = model.segment_forces(model.pos, model.vel, end, ZERO, length,
+                                                          0.0, ZERO, RHO)
+    np.testing.assert_allclose(tension, pull, rtol=1e-9)
+    np.testing.assert_allclose(nodes, 0.0, atol=1e-9 * pull)  # evenly spread nodes are balanced
+    np.testing.assert_allclose(fa2, fa, rtol=1e-12, atol=1e-12 * pull)
+    np.testing.assert_allclose(fw2, fw, rtol=1e-12, atol=1e-12 * pull)
+
+
+@pytest.mark.parametrize(("end_speed", "reel_speed"), [(2.0, 0.0), (0.0, 2.0), (3.0, 1.0)])
+def test_damper_acts_on_the_elongation_rate(end_speed, reel_speed):
+    """The pull is K_t dL + c_t (end speed - reel-out speed): the whole tether's dashpot."""
+    p = TetherParams(g=0.0, drag_enabled=False)
+    model = TetherModel(p)
+    length, stretch = 150.0, 0.3
+    e = np.array([0.0, 0.6, -0.8])
+    end = e * (length + stretch)
+    end_vel = end_speed * e
+    model.straight(end, end_vel)  # uniform elongation: node speeds grow linearly along it
+    pull = total_stiffness(p, length) * stretch + p.damping * (end_speed - reel_speed)
+    fa, fw = model.end_forces(end, end_vel, length, reel_speed, ZERO, RHO)
+    np.testing.assert_allclose(fa, -pull * e, rtol=1e-9, atol=1e-9 * pull)
+    np.testing.assert_allclose(fw, pull * e, rtol=1e-9, atol=1e-9 * pull)
+    tension = model.segment_forces(model.pos, model.vel, end, end_vel, length, reel_speed, ZERO,
+                                   RHO)[3]
+    np.testing.assert_allclose(tension, pull, rtol=1e-9)
+
+
+def test_end_forces_balance_weight_at_rest():
+    """At rest the aircraft and winch forces of a vertical tether sum to its weight, along +Z."""
+    p = TetherParams(drag_enabled=False)
+    model = TetherModel(p)
+    end = np.array([0.0, 0.0, -100.0])  # aircraft 100 m straight above the ground station
+    length = rest_length_for_tension(100.0, 100.0, p)
+    model.straight(end, ZERO)
+    for _ in range(200):  # 2 s; the chain's slowest axial mode decays at K_t,e / c_t,e ~ 45 1/s
+        model.step(0.01, end, ZERO, length, 0.0, ZERO, RHO, 1)
+    assert np.abs(model.vel).max() < 1e-9
+    weight = p.mass_per_length * length * p.g  # 3 N
+    fa, fw = model.end_forces(end, ZERO, length, 0.0, ZERO, RHO)
+    # the tether pulls the aircraft down (+Z) and the winch up (-Z), nothing sideways
+    assert fa[2] > 90.0 and fw[2] < -90.0
+    np.testing.assert_allclose(fa[:2], 0.0, atol=1e-12)
+    np.testing.assert_allclose(fw[:2], 0.0, atol=1e-12)
+    # net external force on the tether at rest: -F_aircraft - F_winch + weight e_Z = 0, i.e. the
+    # top carries the bottom's pull plus the whole weight
+    np.testing.assert_allclose(fa + fw, [0.0, 0.0, weight], rtol=0.0, atol=1e-8)
+    nodes = model.segment_forces(model.pos, model.vel, end, ZERO, length, 0.0, ZERO, RHO)[0]
+    np.testing.assert_allclose(nodes, 0.0, atol=1e-8)
+
+
+def test_drag_acts_on_the_normal_wind_only():
+    """A straight tether at rest in wind takes drag 1/2 rho C_d d L W_n^2 along W_n, total."""
+    p = TetherParams(g=0.0)
+    model = TetherModel(p)
+    end = np.array([0.0, 0.0, -101.0])  # vertical, stretched 1 m
+    model.straight(end, ZERO)
+    wind = np.array([12.0, 0.0, -5.0])  # the 5 m/s along the tether makes no drag
+    nodes, fa, fw, _, _, _ = model.segment_forces(model.pos, model.vel, end, ZERO, 100.0, 0.0,
+                                                  wind, RHO)
+    # the tensions cancel in the sum; what is left is the total external (aerodynamic) force
+    total = nodes.sum(axis=0) + fa + fw
+    drag = 0.5 * RHO * p.drag_coefficient * p.diameter * 101.0 * 12.0**2
+    np.testing.assert_allclose(total, [drag, 0.0, 0.0], rtol=1e-12, atol=1e-12)
+    # each end takes half a segment's share, downwind
+    fa_end, fw_end = model.end_forces(end, ZERO, 100.0, 0.0, wind, RHO)
+    share = drag / (2 * (p.n_nodes + 1))
+    assert fa_end[0] == pytest.approx(share, rel=1e-12)
+    assert fw_end[0] == pytest.approx(share, rel=1e-12)
+
+
+def test_transverse_mode_frequency():
+    """A taut tether's lowest transverse mode rings at 2 sqrt(T/(m s)) sin(pi/(2N+2)), undamped."""
+    p = TetherParams(g=0.0, drag_enabled=False)
+    n = p.n_nodes
+    chord, tension = 100.0, 700.0
+    length = rest_length_for_tension(chord, tension, p)
+    model = TetherModel(p)
+    end = np.array([chord, 0.0, 0.0])
+    model.straight(end, ZERO)
+    shape = np.sin(math.pi * np.arange(1, n + 1) / (n + 1))  # exact mode of the lumped string
+    amplitude = 0.1  # m: the stretch it adds changes the tension by ~0.1 %
+    model.pos[:, 1] = amplitude * shape
+    node_mass = p.mass_per_length * length / (n + 1)
+    omega = 2.0 * math.sqrt(tension / (node_mass * chord / (n + 1))) * math.sin(
+        math.pi / (2 * (n + 1)))  # 14.9 rad/s
+    h, substeps = 0.01, 8  # omega dt = 0.019: ROS2 phase error ~ 1.2 (omega dt)^2 = 4e-4
+    mid = n // 2
+    t, y = [], []
+    for k in range(300):
+        model.step(h, end, ZERO, length, 0.0, ZERO, RHO, substeps)
+        t.append((k + 1) * h)
+        y.append(model.pos[mid, 1])
+    t, y = np.array(t), np.array(y)
+    i = np.nonzero(np.sign(y[:-1]) != np.sign(y[1:]))[0]
+    crossings = t[i] - y[i] * (t[i + 1] - t[i]) / (y[i + 1] - y[i])
+    assert len(crossings) >= 10
+    measured = math.pi / np.mean(np.diff(crossings))
+    # 2e-3: the ROS2 phase error plus the 0.1 % stiffening, with a factor two to spare
+    assert measured / omega == pytest.approx(1.0, abs=2e-3)
+    # the transverse motion has no first-order damping (the damper is axial, drag is off)
+    assert np.abs(y[-45:]).max() > 0.95 * amplitude * shape[mid]
+
+
+# ------------------------------------------------------------------------------ hanging tether
+
+SPAN, HANG_LENGTH = 100.0, 110.0
+
+
+def _settle(model, end, length, t_max, quiet_time=2.0, quiet_speed=0.05, h=0.01):
+    """Step with fixed ends until the fastest node has stayed below quiet_speed for quiet_time
+    (a turning point of a swing does not count), or until t_max; returns (time, max speed over
+    the last quiet_time)."""
+    window = round(quiet_time / h)
+    speeds = []
+    for k in range(round(t_max / h)):
+        model.step(h, end, ZERO, length, 0.0, ZERO, RHO, 1)
+        assert np.all(np.isfinite(model.pos)), f"tether diverged at t = {(k + 1) * h:.2f} s"
+        speeds.append(float(np.linalg.norm(model.vel, axis=1).max()))
+        if len(speeds) >= window and max(speeds[-window:]) < quiet_speed:
+            break
+    return (k + 1) * h, max(speeds[-window:])
+
+
+def _check_hanging(model, p, speed, max_speed=0.05):
+    sag = float(model.pos[:, 2].max())
+    assert speed < max_speed
+    assert abs(sag / continuous_catenary_sag(SPAN, HANG_LENGTH) - 1.0) < 0.05
+    # tighter: the lumped chain's own static equilibrium (20.03 m continuous, 19.92 m lumped)
+    assert abs(sag / lumped_catenary(SPAN, HANG_LENGTH, p)[:, 2].max() - 1.0) < 5e-3
+    assert np.abs(model.pos[:, 1]).max() < 0.05 * sag  # hangs in the vertical plane
+
+
+def test_hanging_tether_settles_to_catenary():
+    """A tether swung out of the vertical plane settles, under gravity, to the catenary's sag."""
+    # Start from the lumped chain's equilibrium turned 0.5 rad about the chord: every segment
+    # keeps its length (taut from the start) and gravity has to swing it back down. Drag (zero
+    # wind) damps the swing; the thicker diameter only damps it faster, drag has no static effect.
+    p = TetherParams(diameter=0.02)
+    model = TetherModel(p)
+    end = np.array([SPAN, 0.0, 0.0])
+    model.pos = rotate_about_x(lumped_catenary(SPAN, HANG_LENGTH, p), 0.5)
+    model.vel = np.zeros_like(model.pos)
+    assert model.pos[:, 2].max() < 0.9 * continuous_catenary_sag(SPAN, HANG_LENGTH)
+    _, speed = _settle(model, end, HANG_LENGTH, t_max=120.0)
+    _check_hanging(model, p, speed)
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_hanging_tether_released_slack_settles_to_catenary():
+    """A slack tether released straight between level fixed ends settles to the catenary."""
+    p = TetherParams(diameter=0.02)
+    model = TetherModel(p)
+    end = np.array([SPAN, 0.0, 0.0])
+    model.straight(end, ZERO)  # 100 m chord, 110 m of tether: slack everywhere
+    # it snaps taut at about 1 s; the sag is right by 40 s, but quadratic drag damps the last
+    # centimetres per second of swing slowly, hence the longer run and looser quiet speed
+    _, speed = _settle(model, end, HANG_LENGTH, t_max=300.0, quiet_speed=0.1)
+    _check_hanging(model, p, speed, max_speed=0.1)
+
+
+def test_energy_not_created_without_dissipation():
+    """Without damping or drag, a swinging tether between fixed ends does not gain energy."""
+    p = TetherParams(damping=0.0, drag_enabled=False)
+    model = TetherModel(p)
+    end = np.array([SPAN, 0.0, 0.0])
+    rest = lumped_catenary(SPAN, HANG_LENGTH, p)
+    model.pos, model.vel = rest, np.zeros_like(rest)
+    e_rest = model.energy(end, HANG_LENGTH)  # static equilibrium: the minimum of the energy
+    model.pos = rotate_about_x(rest, 0.5)  # lifted sideways: taut, and ~5 J above the minimum
+    e0 = model.energy(end, HANG_LENGTH)
+    excess0 = e0 - e_rest
+    assert excess0 > 1.0
+    h = 0.01
+    energy = []
+    for _ in range(round(60.0 / h)):
+        model.step(h, end, ZERO, HANG_LENGTH, 0.0, ZERO, RHO, 1)
+        energy.append(model.energy(end, HANG_LENGTH))
+    energy = np.array(energy)
+    # E has an arbitrary datum (ground level; the tether hangs below it, so E < 0), so the
+    # tolerance is set on the disturbance energy E(0) - E_rest rather than on E(0). The exact
+    # motion conserves E. ROS2 is A-stable (|R(i w h)| <= 1), so it cannot amplify any
+    # linearised mode; the only admissible rise is the second-order truncation error of the
+    # resolved swing, ~ (w h)^2 ~ (0.7 rad/s * 10 ms)^2 ~ 5e-5 of the swing energy. 1e-3 leaves a
+    # factor 20 on that estimate and still catches any energy source (a wrong sign of a force or
+    # a non-conservative force would add energy at O(1) rates).
+    assert energy.max() <= e0 + 1e-3 * excess0
+    # ...and the swing is not simply destroyed (numerical or spurious damping)
+    assert energy[round(1.0 / h) - 1] - e_rest > 0.5 * excess0
+    assert energy[-1] - e_rest > 0.5 * excess0
+
+
+# ------------------------------------------------------------------------------ convergence
+
+R_SPHERE, R_CIRCLE, SPEED, ELEVATION = 100.0, 40.0, 35.0, math.radians(40.0)
+REEL_SPEED = 1.0
+WIND = np.array([12.0, 0.0, 0.0])
+H_COMM = 0.01
+
+
+def circle_motion(t: float):
+    """Exact end state: a 40 m circle flown at 35 m/s around a downwind axis 40 deg up, on a
+    sphere about the ground station whose radius grows with the reel-out (the chord keeps pace
+    with the rest length, so the tension stays ~700 N)."""
+    axis = np.array([math.cos(ELEVATION), 0.0, -math.sin(ELEVATION)])
+    u = np.array([math.sin(ELEVATION), 0.0, math.cos(ELEVATION)])
+    w = np.array([0.0, 1.0, 0.0])
+    omega = SPEED / R_CIRCLE
+    centre = math.sqrt(R_SPHERE**2 - R_CIRCLE**2) * axis
+    on_circle = centre + R_CIRCLE * (math.cos(omega * t) * u + math.sin(omega * t) * w)
+    along = R_CIRCLE * omega * (-math.sin(omega * t) * u + math.cos(omega * t) * w)
+    scale = 1.0 + REEL_SPEED * t / R_SPHERE
+    return scale * on_circle, REEL_SPEED / R_SPHERE * on_circle + scale * along
+
+
+def run_circle(substeps, h=H_COMM, t_end=3.0, t_from=2.5, extrapolate=True):
+    """End forces (aircraft, winch; (k, 6)) at the communication points of [t_from, t_end] on a
+    10 ms grid, each evaluated with the exact end state at that time, and the last tensions."""
+    p = TetherParams(extrapolate_end=extrapolate)
+    length0 = rest_length_for_tension(R_SPHERE, 700.0, p)
+    model = TetherModel(p)
+    model.straight(*circle_motion(0.0))
+    per_record = round(H_COMM / h)
+    out = []
+    for k in range(round(t_end / h)):
+        end, vel = circle_motion(k * h)
+        model.step(h, end, vel, length0 + REEL_SPEED * k * h, REEL_SPEED, WIND, RHO, substeps)
+        t = (k + 1) * h
+        if (k + 1) % per_record == 0 and t >= t_from - 1e-9:
+            end, vel = circle_motion(t)
+            length = length0 + REEL_SPEED * t
+            out.append(np.concatenate(model.end_forces(end, vel, length, REEL_SPEED, WIND, RHO)))
+    tension = model.segment_forces(model.pos, model.vel, end, vel, length, REEL_SPEED, WIND,
+                                   RHO)[3]
+    return np.array(out), tension
+
+
+def test_internal_step_converges_at_second_order():
+    """The end forces converge with the ROS2 sub-step at second order on a looping, reeling end."""
+    forces = {}
+    for n in (1, 2, 4, 8, 32):
+        forces[n], tension = run_circle(n)
+        assert tension.min() > 400.0 and tension.max() < 1000.0  # taut throughout, ~700 N
+    # Compared quantity: the mean end forces over 2.5-3 s (the impulse delivered to the aircraft
+    # and the winch). Pointwise values also carry the stiff transient and the transverse ringing
+    # that every communication step's jump in the end velocity (a h ~ 0.3 m/s) sets off; their
+    # error is pre-asymptotic (~0.03 N, 4e-5 of the tension, at 4-16 sub-steps, the same with a
+    # Jacobian rebuilt every sub-step) and would hide the order of the slow response.
+    mean = {n: f.mean(axis=0) for n, f in forces.items()}
+    errors = [float(np.abs(mean[n] - mean[32]).max()) for n in (1, 2, 4, 8)]
+    assert errors[0] < 5.0  # one sub-step is already good to ~1 N of ~700 N
+    assert all(a > b for a, b in itertools.pairwise(errors))
+    assert errors[-1] > 1e-6  # all above round-off, so every ratio means something
+    ratios = [a / b for a, b in itertools.pairwise(errors)]
+    assert min(ratios) > 2.5, ratios  # 2^2 = 4 for second order, 2 for first order
+
+
+def test_end_extrapolation_beats_zero_order_hold():
+    """Moving the end along its velocity within a step is more accurate than holding it still."""
+    # reference: the exact end motion, sampled 32 times finer (its end-position error, a h^2 / 2,
+    # is 1000 times smaller and its end-velocity jumps, a h, 32 times)
+    exact, _ = run_circle(1, h=H_COMM / 32)
+    extrapolated, _ = run_circle(1)
+    held, _ = run_circle(1, extrapolate=False)
+    assert exact.shape == extrapolated.shape == held.shape
+    err_extrapolated = float(np.abs(extrapolated.mean(axis=0) - exact.mean(axis=0)).max())
+    err_held = float(np.abs(held.mean(axis=0) - exact.mean(axis=0)).max())
+    assert err_held > 3.0 * err_extrapolated, (err_held, err_extrapolated)
