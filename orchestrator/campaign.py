@@ -106,10 +106,11 @@ def _read_done(path: Path) -> dict[int, dict]:
         return {int(r["run"]): r for r in csv.DictReader(f) if r.get("run")}
 
 
-def _cell(v):
+def _cell(v) -> str:
+    """A row's value as campaign.csv holds it (so fresh and resumed rows compare equal)."""
     if isinstance(v, float):
         return f"{v:.6g}"
-    return "" if v is None else v
+    return "" if v is None else str(v)
 
 
 def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None = None,

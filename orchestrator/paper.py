@@ -110,7 +110,7 @@ def _row(point: str, label: str, aftc: bool, tf: float, run: dict, ref: dict,
 
 def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: float = 12.0,
               seed: int = 1, variants: bool = True, overrides: tuple[str, ...] = (),
-              log=print) -> dict:
+              keep_runs: bool = False, log=print) -> dict:
     """Run the study and write its figures and tables into ``out``; returns the tables.
 
     Every variant is a study of its own: its own no-failure run, fault points and distances, so
@@ -120,7 +120,8 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
 
     out.mkdir(parents=True, exist_ok=True)
     archive = resolve_structure(RunOptions()).read_bytes()
-    base = {"wind": wind, "seed": seed, "stop_time": 70.0, "plots": False}
+    base = {"wind": wind, "seed": seed, "stop_time": 70.0, "plots": keep_runs,
+            "keep_files": keep_runs}
     studies = {"project": tuple(overrides)}
     if variants:
         studies.update({v.name: (*overrides, *v.overrides) for v in VARIANTS})
@@ -249,6 +250,9 @@ def add_parser(sub) -> None:
     p.add_argument("--wind", type=float, default=12.0, metavar="M_PER_S",
                    help="mean wind (default %(default)s m/s)")
     p.add_argument("--seed", type=int, default=1, metavar="N", help="wind seed (default 1)")
+    p.add_argument("--keep-runs", action="store_true",
+                   help="keep every run's results.csv, summary.json and plots under runs/ "
+                        "(about 12 MB per run)")
     p.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="COMPONENT.PARAMETER=VALUE",
                    help="parameter override for every run of the study (repeatable)")
@@ -258,7 +262,7 @@ def run_command(args) -> int:
     """Handler of `awes-cosim paper`."""
     tables = reproduce(Path(args.out), args.workers, args.scheduler, wind=args.wind,
                        seed=args.seed, variants=not args.no_variants,
-                       overrides=tuple(args.overrides))
+                       overrides=tuple(args.overrides), keep_runs=args.keep_runs)
     for r in tables["rows"]:
         print(f"  {r['point']:>3} {r['position']:10s} AFTC {'on ' if r['aftc'] else 'off'}: "
               f"delay {_fmt(r.get('detection_delay_s')) or '-':>6} s, distance avg "

@@ -196,6 +196,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
     recorder = Recorder()
     wall0 = time.perf_counter()
     sim_time = 0.0
+    init_wall = 0.0
     events: list[scen.Event] = []
     try:
         for name, comp in structure.components.items():
@@ -221,6 +222,9 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
             events += scen.load(opt.scenario_file)
         runner = scen.ScenarioRunner(events, master, structure.units)
         master.initialize(params)
+        init_wall = time.perf_counter() - wall0
+        for s in slaves.values():
+            s.wall = 0.0  # from here on: time in the FMUs while stepping
         obs: list[Observer] = [CsvWriter(out_dir / "results.csv"), recorder]
         if opt.progress:
             obs.append(Progress())
@@ -284,6 +288,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
                                   res["aircraft.altitude"][-1] < 0.0 else None),
         "scenario": [{"time_s": t, "variable": e.target, "action": e.action,
                       "value": e.value} for t, e in runner.applied],
+        "init_wall_time_s": init_wall,
         "fmu_wall_time_s": {n: s.wall for n, s in slaves.items()},
     }
     summary.update(summarize(

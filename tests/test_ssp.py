@@ -8,6 +8,7 @@ import zipfile
 from pathlib import Path
 
 import fmpy
+import numpy as np
 import pytest
 from fmpy.ssp.ssd import read_ssd
 
@@ -122,3 +123,33 @@ def test_an_unconnected_input_without_start_value_is_refused(tmp_path, built):
         with pytest.raises(ssp.SystemStructureError,
                            match=r"input 'winch\.speed_ref' is neither connected nor has a start"):
             ssp.check(s, mds)
+
+
+def test_the_initial_state_is_the_top_of_the_parameter_sets_circle(built):
+    """aircraft.ssv's initial state is what orchestrator.initial derives from controller.ssv's
+    traction frame and wind.ssv's wind: at the top of the circle (L = R_t, M = N = 0), 35 m/s
+    along +M, alpha 7 deg, no sideslip (one derivation, not two sets of numbers)."""
+    import math
+
+    from fmus.common import quaternion as quat
+    from fmus.controller.traction import TractionFrame
+    from orchestrator.initial import state_on_circle
+
+    with ssp.read(built["ssp:SystemStructure"]) as s:
+        mds = {n: fmpy.read_model_description(str(c.path)) for n, c in s.components.items()}
+        ssp.check(s, mds)
+        ctl = {k: p.value for k, p in s.components["controller"].parameters.items()}
+        ac = {k: p.value for k, p in s.components["aircraft"].parameters.items()}
+        wind = s.components["wind"].parameters["mean_speed"].value
+    frame = TractionFrame(ctl["l_min"], ctl["h_min"], ctl["radius"], ctl["elevation"])
+    expected = state_on_circle(frame, (wind, 0.0, 0.0))
+    for k, v in expected.items():
+        assert ac[k] == pytest.approx(v, abs=2e-6), k
+    pos_b = frame.to_frame((ac["initial_x"], ac["initial_y"], ac["initial_z"]))
+    assert pos_b == pytest.approx((ctl["radius"], 0.0, 0.0), abs=1e-4)
+    q = quat.from_euler(ac["initial_roll"], ac["initial_pitch"], ac["initial_yaw"])
+    v_rel = np.subtract(quat.rotate(q, (ac["initial_u"], ac["initial_v"], ac["initial_w"])),
+                        (wind, 0.0, 0.0))
+    v_body = quat.rotate_inverse(q, tuple(v_rel))
+    assert math.degrees(math.atan2(v_body[2], v_body[0])) == pytest.approx(7.0, abs=1e-3)
+    assert abs(v_body[1]) < 1e-4

@@ -23,6 +23,7 @@ class Aircraft(AwesSlave):
         par = self.declare
         declare_airframe_parameters(self)
         par("mass", "parameter", d.mass, "kg", "Aircraft mass m_a (Table 1)")
+        par("g", "parameter", d.g, "m/s2", "Gravitational acceleration")
         par("aero_enabled", "parameter", True, description="Aerodynamic forces and moments on")
         par("rotors_enabled", "parameter", True, description="Rotor forces and moments on")
         declare_rotor_parameters(self)
@@ -94,8 +95,8 @@ class Aircraft(AwesSlave):
 
     def setup(self) -> None:
         params = AircraftParams(
-            mass=self.mass, Jxx=self.Jxx, Jyy=self.Jyy, Jzz=self.Jzz, Jxz=self.Jxz, S=self.S,
-            b=self.b, c=self.c, aero_enabled=bool(self.aero_enabled),
+            mass=self.mass, g=self.g, Jxx=self.Jxx, Jyy=self.Jyy, Jzz=self.Jzz, Jxz=self.Jxz,
+            S=self.S, b=self.b, c=self.c, aero_enabled=bool(self.aero_enabled),
             rotors_enabled=bool(self.rotors_enabled), servo_tau=self.servo_tau,
             servo_rate=self.servo_rate, aileron_limit=self.aileron_limit,
             elevator_limit=self.elevator_limit, rudder_limit=self.rudder_limit,

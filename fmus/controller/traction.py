@@ -23,7 +23,7 @@ class TractionFrame:
 
     l_min: float = 150.0
     h_min: float = 50.0
-    radius: float = 40.0
+    radius: float = 60.0
     elevation: float = math.radians(30.0)
     literal_rotation: bool = False
 

@@ -30,6 +30,7 @@ class Tether(AwesSlave):
             "Drag coefficient of the tether in normal flow")
         par("damping", "parameter", d.damping, "N.s/m",
             "Total damping c_t (each segment (N_t + 1) c_t)")
+        par("g", "parameter", d.g, "m/s2", "Gravitational acceleration")
         par("drag_enabled", "parameter", True, description="Aerodynamic drag on the segments")
         par("extrapolate_end", "parameter", True,
             description="Move the aircraft end with its velocity within a step "
@@ -57,6 +58,8 @@ class Tether(AwesSlave):
         par("aircraft_force", "output", 0.0, "N", "|F_t|")
         par("length", "output", 0.0, "m", "Unstretched tether length l_t")
         par("initial_length", "output", 0.0, "m", "Unstretched length at the start")
+        par("energy", "output", 0.0, "J", "Kinetic + gravitational (ground datum) + elastic "
+            "energy of the tether")
         for i in range(1, SHAPE_POINTS + 1):
             for axis in "xyz":
                 par(f"node_{i}_{axis}", "output", 0.0, "m",
@@ -70,7 +73,7 @@ class Tether(AwesSlave):
             n_nodes=int(self.n_nodes), breaking_load=self.breaking_load,
             breaking_strain=self.breaking_strain, diameter=self.diameter,
             mass_per_length=self.mass_per_length, drag_coefficient=self.drag_coefficient,
-            damping=self.damping, drag_enabled=bool(self.drag_enabled),
+            damping=self.damping, g=self.g, drag_enabled=bool(self.drag_enabled),
             extrapolate_end=bool(self.extrapolate_end))
 
     def _end(self) -> tuple[np.ndarray, np.ndarray]:
@@ -115,6 +118,7 @@ class Tether(AwesSlave):
         self.ground_force = float(np.linalg.norm(fw))
         self.aircraft_force = float(np.linalg.norm(fa))
         self.initial_length = self.length0
+        self.energy = self.model.energy(end, self.length)
         self._publish_shape(end)
 
     def _publish_shape(self, end: np.ndarray) -> None:

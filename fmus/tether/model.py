@@ -226,7 +226,9 @@ class TetherModel:
         return out[0], out[1]
 
     def energy(self, end, length: float) -> float:
-        """Kinetic + gravitational + elastic energy of the nodes and segments (J), ground datum."""
+        """Kinetic + gravitational + elastic energy (J, ground datum): the nodes, the springs, and
+        the weight of the half segment lumped into the aircraft end (its kinetic energy moves
+        with the aircraft and is not counted here)."""
         p = self.p
         m = self.node_mass(length)
         P = np.vstack([np.zeros(3), self.pos, np.asarray(end, float)])
@@ -236,5 +238,5 @@ class TetherModel:
         k = seg * p.axial_stiffness / length
         elastic = 0.5 * k * np.sum(np.maximum(L - rest, 0.0) ** 2)
         kinetic = 0.5 * m * float(np.sum(self.vel**2))
-        potential = -m * p.g * float(np.sum(self.pos[:, 2]))  # z down
+        potential = -m * p.g * (float(np.sum(self.pos[:, 2])) + 0.5 * float(end[2]))  # z down
         return kinetic + potential + elastic

@@ -1,0 +1,51 @@
+"""Energy of the aircraft-tether coupling across the communication step (DESIGN.md pitfall).
+
+With gravity, aerodynamics and rotors off, the aircraft orbits the ground station at 35 m/s on
+its 200 m tether (the tension gives the centripetal force), in still air, with the tether's
+damping and drag off and the winch held (K_winch = 0): the continuous system conserves energy,
+so any drift is the co-simulation's. Compares holding the aircraft end still
+over a step (zero-order hold) with moving it along the aircraft's velocity, for Gauss-Seidel and
+Jacobi, at 10 ms and 5 ms. Prints the energy change over 60 s relative to the initial kinetic
+energy of the aircraft.
+
+    python benchmarks/coupling_energy.py
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from orchestrator import simulate
+
+OVERRIDES = ["aircraft.aero_enabled=false", "aircraft.rotors_enabled=false", "aircraft.g=0",
+             "tether.g=0", "tether.drag_enabled=false", "tether.damping=0",
+             "tether.initial_tension=29", "controller.k_winch=0",
+             "controller.aftc_enabled=false", "wind.mean_speed=0", "wind.turbulence=0"]
+
+
+def total_energy(res: np.ndarray) -> np.ndarray:
+    v2 = res["aircraft.vx"] ** 2 + res["aircraft.vy"] ** 2 + res["aircraft.vz"] ** 2
+    return 0.5 * 4.778 * v2 + res["tether.energy"]
+
+
+def main() -> None:
+    print(f"{'algorithm':13s} {'end motion':12s} {'step':>6s} {'dE(60 s)/KE0':>13s} "
+          f"{'max |dE|/KE0':>13s}")
+    for algorithm in ("gauss-seidel", "jacobi"):
+        for extrapolate in (True, False):
+            for step in (0.01, 0.005):
+                r = simulate(fault="none", stop_time=60.0, stop_on_ground=False, step=step,
+                             algorithm=algorithm,
+                             overrides=[*OVERRIDES, f"tether.extrapolate_end={extrapolate}"],
+                             plots=False, progress=False, keep_files=False)
+                res = r.results
+                e = total_energy(res)
+                ke0 = 0.5 * 4.778 * (res["aircraft.vx"][0] ** 2 + res["aircraft.vy"][0] ** 2
+                                     + res["aircraft.vz"][0] ** 2)
+                print(f"{algorithm:13s} {'extrapolated' if extrapolate else 'held (ZOH)':12s} "
+                      f"{step * 1000:4.0f}ms {(e[-1] - e[0]) / ke0:+13.2e} "
+                      f"{np.abs(e - e[0]).max() / ke0:13.2e}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,109 @@
+"""The closed loop: the helix flies, the fault is detected, AFTC keeps the path (issues 3-5).
+
+These are whole-system runs (about 8 s each on one core); fixtures share them across tests.
+"""
+
+from __future__ import annotations
+
+import filecmp
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator import simulate
+from orchestrator.summary import distance_to_reference, loop_phase
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def nominal(built, tmp_path_factory):
+    """12 m/s with the +/-10 % perturbation, no fault, 60 s; run twice with the same seed."""
+    out = tmp_path_factory.mktemp("nominal")
+    runs = [simulate(fault="none", stop_time=60.0, out_dir=str(out / f"r{k}"), plots=False,
+                     progress=False) for k in (1, 2)]
+    return runs
+
+
+@pytest.fixture(scope="module")
+def faults(built, tmp_path_factory):
+    """The reference scenario (rudder stuck at 0 deg at 35 s, 70 s) with and without AFTC, and
+    its no-fault counterpart."""
+    out = tmp_path_factory.mktemp("faults")
+    kw = {"stop_time": 70.0, "plots": False, "progress": False}
+    return {"ref": simulate(fault="none", out_dir=str(out / "ref"), **kw),
+            "aftc": simulate(out_dir=str(out / "aftc"), **kw),
+            "none": simulate(aftc=False, out_dir=str(out / "none"), **kw)}
+
+
+def test_the_helix_flies_without_a_fault(nominal):
+    """Issue [3]: >= 4 loops after the first, radius within 25 % of R_t and RMS error under 30 %,
+    tether force within 10 % of 700 N, altitude above h_min/2 after the first loop (10 m at
+    all times), positive reel-out, rotors still, no fault flag."""
+    s = nominal[0].summary
+    res = nominal[0].results
+    assert s["status"] == "completed"
+    assert s["loops_completed"] >= 4
+    r_t = s["radius_setpoint_m"]
+    assert abs(s["mean_radius_m"] - r_t) < 0.25 * r_t
+    assert s["radius_rms_error_m"] < 0.30 * r_t
+    assert abs(s["mean_ground_tether_force_N"] - 700.0) < 70.0
+    assert s["min_altitude_after_first_loop_m"] > s["h_min_m"] / 2
+    assert s["min_altitude_m"] > 10.0
+    assert s["mean_reel_out_speed_mps"] > 0.0
+    assert s["max_rotor_speed_rpm"] == 0.0
+    assert s["fault_detected_time_s"] is None and not res["controller.fault_detected"].any()
+    # the phase keeps turning one way: the aircraft loops, it does not hover or reverse
+    assert np.all(np.diff(loop_phase(res)[res["time"] > 5.0]) > -1e-3)
+
+
+def test_the_same_seed_gives_the_same_results_file(nominal):
+    """Two runs with the same seed write byte-identical results.csv files."""
+    a, b = (Path(r.out_dir) / "results.csv" for r in nominal)
+    assert filecmp.cmp(a, b, shallow=False)
+
+
+def test_without_aftc_the_path_is_lost_within_one_loop(faults):
+    """Issue [3], paper Figs 9-10: within one loop period of the fault the aircraft is more than
+    R_t from where it would have been, and it does not complete the run in the air."""
+    ref, none = faults["ref"], faults["none"]
+    period = ref.summary["loop_period_s"]
+    _, worst = distance_to_reference(none.results, ref.results, 35.0, period)
+    assert worst > none.summary["radius_setpoint_m"]
+    assert none.summary["ground_contact_time_s"] is not None
+    assert none.summary["fault_detected_time_s"] is not None  # detection runs without recovery
+    assert none.summary["max_rotor_speed_rpm"] == 0.0
+
+
+def test_with_aftc_the_fault_is_detected_and_the_loops_go_on(faults):
+    """Issue [3]: detected within one loop period; looping on to 70 s, above h_min/2."""
+    ref, aftc = faults["ref"], faults["aftc"]
+    s = aftc.summary
+    assert s["status"] == "completed" and s["ground_contact_time_s"] is None
+    assert 0.0 < s["detection_delay_s"] < ref.summary["loop_period_s"]
+    assert s["max_rotor_speed_before_detection_rpm"] == 0.0
+    assert s["max_rotor_speed_rpm"] > 4000.0
+    res = aftc.results
+    after = res["time"] >= s["fault_detected_time_s"]
+    turned = loop_phase(res)[after]
+    assert (turned[-1] - turned[0]) / (2 * math.pi) >= math.floor(
+        (70.0 - s["fault_detected_time_s"]) / ref.summary["loop_period_s"]) - 1
+    assert float(-res["aircraft.z"][after].max()) > s["h_min_m"] / 2
+    avg, _ = distance_to_reference(res, ref.results, 35.0, ref.summary["loop_period_s"])
+    _, lost = distance_to_reference(faults["none"].results, ref.results, 35.0,
+                                    ref.summary["loop_period_s"])
+    assert avg < 0.25 * lost  # the recovery keeps the path far better than no recovery
+
+
+@pytest.mark.parametrize("wind", [8.0, 14.0])
+def test_no_false_alarm_at_low_and_high_wind(built, wind):
+    """Issue [2]: fault-free runs at 8 and 14 m/s with the +/-10 % perturbation raise no flag
+    (12 m/s: test_the_helix_flies_without_a_fault)."""
+    r = simulate(fault="none", stop_time=60.0, wind=wind, plots=False, progress=False,
+                 keep_files=False)
+    res = r.results
+    armed = res["time"] >= 15.0
+    assert r.summary["fault_detected_time_s"] is None
+    assert res["controller.residual_filtered"][armed].max() < 10.0

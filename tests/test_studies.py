@@ -1,0 +1,100 @@
+"""The paper study and the fault campaign, through the Dask path (a LocalCluster)."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from orchestrator import simulate
+from orchestrator.campaign import draw, run_campaign
+from orchestrator.paper import reproduce
+from orchestrator.results import load_results
+from orchestrator.summary import distance_to_reference
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def paper(built, tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper")
+    return out, reproduce(out, workers=2, variants=False, log=lambda *a: None)
+
+
+def test_paper_writes_every_figure_and_the_table(paper):
+    """Figs 8-17 and table.csv/json, one row per fault point and AFTC setting."""
+    out, tables = paper
+    for name in ("fig08_rudder", "fig09_trajectory_no_aftc", "fig10_altitude", "fig11_residual",
+                 "fig12_trajectory_aftc", "fig13_moments", "fig14_altitude_no_aftc",
+                 "fig15_altitude_aftc", "fig16_distance_no_aftc", "fig17_distance_aftc"):
+        assert (out / f"{name}.png").stat().st_size > 10_000
+    with (out / "table.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert {(r["position"], r["aftc"]) for r in rows} == {
+        (p, a) for p in ("bottom", "ascending", "top", "descending") for a in ("True", "False")}
+    assert json.loads((out / "table.json").read_text())["rows"] == json.loads(
+        json.dumps(tables["rows"]))
+
+
+def test_paper_faults_are_detected_and_aftc_keeps_the_path(paper):
+    """Every fault detected within one loop (the bottom within 1 s), no flag without a fault,
+    and at every point AFTC at least halves the average distance to the no-fault path, keeps
+    the aircraft above h_min/2, and never lets it touch the ground."""
+    _, tables = paper
+    assert tables["no_failure"]["false_alarm"] is False
+    period = tables["loop_period_s"]
+    by = {(r["position"], r["aftc"]): r for r in tables["rows"]}
+    assert by[("bottom", True)]["detection_delay_s"] < 1.0
+    for position in ("bottom", "ascending", "top", "descending"):
+        on, off = by[(position, True)], by[(position, False)]
+        assert on["detected"] and 0.0 < on["detection_delay_s"] < period
+        assert on["avg_distance_m"] < 0.5 * off["avg_distance_m"]
+        assert on["ground_contact_time_s"] is None and on["min_altitude_m"] > 25.0
+        assert off["max_distance_m"] > 60.0  # without recovery the path is lost
+
+
+@pytest.fixture(scope="module")
+def campaign(built, tmp_path_factory):
+    out = tmp_path_factory.mktemp("campaign")
+    kw = {"workers": 2, "seed": 7, "stop_time": 50.0, "fault_after": 20.0, "progress": False}
+    first = run_campaign(out, 2, **kw)
+    more = run_campaign(out, 3, **kw)
+    return out, first, more, kw
+
+
+def test_campaign_streams_rows_and_resumes(campaign):
+    """Two rows, then a third: the resumed campaign computes only the missing row."""
+    out, first, more, _ = campaign
+    assert [r["run"] for r in first] == ["0", "1"]
+    assert [r["run"] for r in more] == ["0", "1", "2"]
+    with (out / "campaign.csv").open() as f:
+        lines = list(csv.DictReader(f))
+    assert len(lines) == 3 and sorted(r["run"] for r in lines) == ["0", "1", "2"]
+    for r in more:
+        assert r["status"] == "completed", r
+        assert r["detected"] == "True" and r["false_alarm"] == "False"
+        assert 8.0 <= float(r["wind_mps"]) <= 14.0
+    assert (out / "campaign.png").exists()
+
+
+def test_a_campaign_row_replays_alone(campaign):
+    """Run 0 rerun with the recorded wind, seed and fault time gives the same numbers."""
+    out, first, _, kw = campaign
+    row = first[0]
+    assert draw(kw["seed"], 0, 8.0, 14.0)["seed"] == int(row["seed"])
+    common = {"wind": float(row["wind_mps"]), "seed": int(row["seed"]),
+              "stop_time": kw["stop_time"], "plots": False, "progress": False}
+    simulate(fault="none", out_dir=str(out / "replay_ref"), **common)
+    fault = simulate(fault_time=float(row["fault_time_s"]), reference=str(out / "replay_ref"),
+                     out_dir=str(out / "replay_fault"), **common)
+    assert fault.summary["detection_delay_s"] == pytest.approx(float(row["detection_delay_s"]),
+                                                               rel=1e-5)
+    assert fault.summary["avg_distance_to_reference_m"] == pytest.approx(
+        float(row["avg_distance_m"]), rel=1e-5)
+    assert fault.summary["max_distance_to_reference_m"] == pytest.approx(
+        float(row["max_distance_m"]), rel=1e-5)
+    again = distance_to_reference(load_results(out / "replay_fault" / "results.csv"),
+                                  load_results(out / "replay_ref" / "results.csv"),
+                                  float(row["fault_time_s"]), float(row["loop_period_s"]))
+    assert again[1] == pytest.approx(float(row["max_distance_m"]), rel=1e-5)
