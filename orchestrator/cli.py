@@ -90,6 +90,9 @@ def _run(args) -> int:
     result = simulate(opt)
     if not args.quiet:
         print(report(result.summary, result.out_dir))
+    if result.summary["status"] == "failed":
+        print(f"awes-cosim: error: {result.summary['error']}", file=sys.stderr)
+        return EXIT_FAILED
     return 0 if result.summary["status"] == "completed" else EXIT_INTERRUPTED
 
 

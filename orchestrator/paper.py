@@ -65,8 +65,10 @@ VARIANTS = (
 )
 
 
-def fault_points(ref: dict, near: float = 35.0) -> dict[str, float]:
-    """Fault times at the four points of the loop, from a no-failure run's phase."""
+def fault_points(ref: dict, near: float = 35.0, earliest: float = 25.0) -> dict[str, float]:
+    """Fault times at the four points of the loop, from a no-failure run's phase: the bottom
+    crossing nearest ``near`` (not before ``earliest``, after the start-up and the detector's
+    arming), then the next ascending, top and descending crossings."""
     t = ref["time"]
     phase = np.mod(np.arctan2(ref["controller.pos_M"], ref["controller.pos_L"]), 2 * math.pi)
 
@@ -76,6 +78,7 @@ def fault_points(ref: dict, near: float = 35.0) -> dict[str, float]:
         return t[idx + 1]
 
     bottoms = crossings(math.pi)
+    bottoms = bottoms[bottoms >= earliest]
     if not len(bottoms):
         raise RuntimeError("the no-failure run never passes the bottom of the loop")
     bottom = float(bottoms[np.argmin(np.abs(bottoms - near))])
@@ -146,8 +149,10 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
         points, jobs = {}, {}
         for k, ch in studies.items():
             ref = refs[k]
-            if not flies[k] or ref["summary"].get("loop_period_s") is None:
-                continue
+            rs = ref["summary"]
+            if not flies[k] or rs["status"] != "completed" or rs.get("loop_period_s") is None \
+                    or rs.get("ground_contact_time_s") is not None:
+                continue  # the variant does not fly without a fault: nothing to compare
             try:
                 points[k] = fault_points(ref["columns"])
             except RuntimeError as err:
@@ -174,6 +179,7 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
         nominal = refs[v.name]["summary"]
         entry = {"variant": v.name, "description": v.label, "overrides": list(v.overrides),
                  "no_fault_status": nominal["status"],
+                 "no_fault_error": nominal.get("error"),
                  "no_fault_false_alarm_time_s": nominal.get("fault_detected_time_s"),
                  "no_fault_loops": nominal.get("loops_completed"),
                  "no_fault_mean_radius_m": nominal.get("mean_radius_m"),

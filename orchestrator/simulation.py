@@ -21,7 +21,7 @@ import numpy as np
 from . import scenario as scen
 from . import ssp
 from .build import BUILD_DIR, SSP_SOURCE, build_all
-from .master import Master, MasterOptions, Slave
+from .master import Master, MasterOptions, SimulationError, Slave
 from .observers import CsvWriter, Observer, Progress, Recorder
 from .summary import distance_to_reference, summarize
 
@@ -178,7 +178,12 @@ def _default_out() -> Path:
 
 def simulate(options: RunOptions | None = None, observers: list[Observer] | None = None,
              **kwargs) -> RunResult:
-    """Run a system structure; keyword arguments override fields of :class:`RunOptions`."""
+    """Run a system structure; keyword arguments override fields of :class:`RunOptions`.
+
+    Bad input and failures before the first step raise; a failure while stepping ends the run
+    with ``summary["status"] == "failed"`` and the FMU's message in ``summary["error"]``, after
+    the results so far are written and summarised.
+    """
     opt = options or RunOptions()
     if kwargs:
         opt = RunOptions(**{**asdict(opt), **kwargs})
@@ -197,6 +202,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
     wall0 = time.perf_counter()
     sim_time = 0.0
     init_wall = 0.0
+    error = None
     events: list[scen.Event] = []
     try:
         for name, comp in structure.components.items():
@@ -247,6 +253,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
                     break  # ground contact: the flight is over
         except KeyboardInterrupt:
             status = "interrupted"
+        except SimulationError as err:  # keep what was computed: summary, plots, results.csv
+            status, error = "failed", str(err)
         finally:
             sim_time = master.time - mopt.start_time
             for o in obs:
@@ -271,6 +279,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
              if opt.fault == "rudder-stuck" else None)
     summary = {
         "status": status,
+        "error": error,
         "structure": str(path),
         "sim_time_s": sim_time,
         "wall_time_s": wall,

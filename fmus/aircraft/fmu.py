@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+from pythonfmu.enums import Fmi2Status
+
 from ..common import quaternion as quat
 from ..common.aero import AeroData
 from ..common.fmu_base import AwesSlave
@@ -153,8 +155,13 @@ class Aircraft(AwesSlave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         self.state = self.model.step(self.state, self._inputs(), step_size,
                                      max(1, int(self.substeps)))
-        if not all(math.isfinite(v) for v in self.state):
-            self.log(f"aircraft state not finite at t = {current_time + step_size:.3f} s")
+        x = self.state
+        speed = math.sqrt(x[3] ** 2 + x[4] ** 2 + x[5] ** 2)
+        rate = math.sqrt(x[10] ** 2 + x[11] ** 2 + x[12] ** 2)
+        if not (math.isfinite(speed) and math.isfinite(rate)) or speed > 1e3 or rate > 1e3:
+            self.log(f"aircraft state diverged at t = {current_time + step_size:.3f} s "
+                     f"(speed {speed:.3g} m/s, body rate {rate:.3g} rad/s)",
+                     status=Fmi2Status.error)
             return False
         self._publish()
         return True

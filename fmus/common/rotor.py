@@ -280,9 +280,11 @@ class RotorSet:
         """
         v_p = hub_velocities(v_rel, rates, self.layout)
         om = np.asarray(omegas, float)
-        thrust, v_i = self.tables.lookup(v_p, om, h)
-        thrust = np.where(om > 0.0, thrust, 0.0)
-        torque = rotor_torque(thrust, v_i, v_p[:, 0], v_p[:, 1], v_p[:, 2], om, rho, self.params)
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging state is caught later
+            thrust, v_i = self.tables.lookup(v_p, om, h)
+            thrust = np.where(om > 0.0, thrust, 0.0)
+            torque = rotor_torque(thrust, v_i, v_p[:, 0], v_p[:, 1], v_p[:, 2], om, rho,
+                                  self.params)
         t1, t2, t3, t4 = (float(t) for t in thrust)
         y_p, x_p = self.layout.y_p, self.layout.x_p
         mx = y_p * (t3 + t2 - t1 - t4)

@@ -148,11 +148,15 @@ class FlightController:
             E = allocation.effectiveness_matrix(t_max / w_max, q_max / w_max, P.layout.x_p,
                                                 P.layout.y_p, P.layout.spins,
                                                 P.literal_allocation)
-            B = allocation.allocation_matrix(E)
-            w, case = allocation.saturate(B, P.thrust_desired, np.array(m_d), P.omega_min**2,
-                                          w_max, P.saturation_mode)
-            out.rotors = tuple(float(v) for v in np.sqrt(w))
-            out.rotor_moment = tuple(float(v) for v in allocation.delivered(E, w)[1:])
-            out.saturation_case = case
+            if np.all(np.isfinite(E)) and np.all(np.isfinite(m_d)):
+                B = allocation.allocation_matrix(E)
+                w, case = allocation.saturate(B, P.thrust_desired, np.array(m_d),
+                                              P.omega_min**2, w_max, P.saturation_mode)
+                out.rotors = tuple(float(v) for v in np.sqrt(w))
+                out.rotor_moment = tuple(float(v) for v in allocation.delivered(E, w)[1:])
+                out.saturation_case = case
+            else:  # measurements outside any meaningful state: keep the last commands
+                out.rotors = self.commands.rotors
+                out.saturation_case = -1
         self.commands = out
         return out

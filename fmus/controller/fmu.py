@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+from pythonfmu.enums import Fmi2Status
+
 from ..common.aero import AeroData
 from ..common.fmu_base import AwesSlave
 from ..common.parameters import declare_airframe_parameters, declare_rotor_parameters, rotor_params
@@ -170,7 +172,7 @@ class Controller(AwesSlave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         if step_size > self.period * (1.0 + 1e-9):
             self.log(f"communication step {step_size} s exceeds the control period "
-                     f"{self.period} s", status=3)
+                     f"{self.period} s", status=Fmi2Status.error)
             return False
         tol = 1e-9 * max(1.0, abs(current_time))
         if current_time + tol >= self._next_sample:
