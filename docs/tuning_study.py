@@ -7,6 +7,7 @@ and fault-free runs at 8, 12 and 14 m/s with the +/-10 % perturbation (seeds 1-3
 detector's margin, and prints one markdown table row per candidate.
 
     python docs/tuning_study.py            # about 2 minutes per candidate on 2 cores
+    python docs/tuning_study.py --detector # the project set's detection margin, 9 runs
 """
 
 from __future__ import annotations
@@ -34,7 +35,29 @@ def margin(overrides: list[str]) -> tuple[float, int]:
     return peak, alarms
 
 
+def detector() -> None:
+    """Start-up transient and margin of the project's parameter set, fault-free, 60 s."""
+    print("| wind (m/s) | seed | peak R2 before 15 s | last time above 8 rad/s2 (s) | "
+          "peak R2 after 15 s | margin to 10 | false alarm |")
+    print("|---|---|---|---|---|---|---|")
+    for wind in (8.0, 12.0, 14.0):
+        for seed in (1, 2, 3):
+            r = simulate(fault="none", stop_time=60.0, wind=wind, seed=seed, plots=False,
+                         progress=False, keep_files=False)
+            t, f = r.results["time"], r.results["controller.residual_filtered"]
+            early, late = t < 15.0, t >= 15.0
+            above = t[early & (f > 8.0)]
+            print(f"| {wind:.0f} | {seed} | {f[early].max():.1f} | "
+                  f"{above.max() if len(above) else '-'} | {f[late].max():.2f} | "
+                  f"{10.0 - f[late].max():.2f} | {r.summary['false_alarm']} |", flush=True)
+
+
 def main() -> None:
+    import sys
+
+    if "--detector" in sys.argv:
+        detector()
+        return
     print("| R_t | K_c | K_v | radius (m) | RMS error (m) | loop (s) | loops in 60 s | peak R2 "
           "(false alarms / 9) | AFTC avg / max (m), I-IV | no AFTC avg (m), I-IV |")
     print("|---|---|---|---|---|---|---|---|---|---|")

@@ -107,7 +107,7 @@ def report(s: dict, out_dir: Path) -> str:
     fault = s.get("fault")
     if fault:
         det = s.get("fault_detected_time_s")
-        lines.append(f"fault: rudder stuck at {fault['value_deg']:g} deg at {fault['time_s']:g} s; "
+        lines.append(f"fault: rudder stuck at {fault['value']:g} deg at {fault['time_s']:g} s; "
                      + (f"detected at {det:.2f} s ({s['detection_delay_s']:.2f} s later)"
                         if det is not None else "not detected")
                      + f"; AFTC {'on' if s['aftc_enabled'] else 'off'}")

@@ -275,7 +275,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
             shutil.rmtree(out_dir, ignore_errors=True)
 
     res = recorder.result()
-    fault = ({"type": "rudder-stuck", "time_s": opt.fault_time, "value_deg": opt.fault_value_deg}
+    fault = ({"type": "rudder-stuck", "time_s": opt.fault_time, "value": opt.fault_value_deg,
+              "unit": "deg"}
              if opt.fault == "rudder-stuck" else None)
     summary = {
         "status": status,

@@ -187,6 +187,8 @@ class RotorTables:
         self.grid = grid
         self.params = params
         self._axes = grid.axes()
+        self._inv_dx = [1.0 / np.diff(a) for a in self._axes]
+        self._last = [len(a) - 2 for a in self._axes]
         self.thrust = np.ascontiguousarray(thrust, dtype=float)
         self.induced = np.ascontiguousarray(induced, dtype=float)
         if self.thrust.shape != tuple(len(a) for a in self._axes):
@@ -205,11 +207,12 @@ class RotorTables:
                  np.full(n, float(h)))
         base = np.empty((n, 5), dtype=np.int64)
         frac = np.empty((n, 5))
-        for d, (a, x) in enumerate(zip(self._axes, query, strict=True)):
-            x = np.clip(x, a[0], a[-1])
-            i = np.clip(np.searchsorted(a, x, side="right") - 1, 0, len(a) - 2)
+        for d, x in enumerate(query):  # ufuncs rather than np.clip: this is the hot path
+            a = self._axes[d]
+            x = np.minimum(np.maximum(x, a[0]), a[-1])
+            i = np.minimum(a.searchsorted(x, side="right") - 1, self._last[d])
             base[:, d] = i
-            frac[:, d] = (x - a[i]) / (a[i + 1] - a[i])
+            frac[:, d] = (x - a[i]) * self._inv_dx[d][i]
         idx = base @ self._strides
         weights = np.where(self._corner_mask[None, :, :], frac[:, None, :],
                            1.0 - frac[:, None, :]).prod(axis=2)
