@@ -32,7 +32,7 @@ def equal_rotors(literal: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """(E, B) for four identical rotors."""
     E = al.effectiveness_matrix(np.full(4, B_EQ), np.full(4, C_EQ), XP, YP, LAYOUT.spins,
                                 literal)
-    return E, al.allocation_matrix(E)
+    return E, al.allocation_matrix(E, literal)
 
 
 def cosine(a: np.ndarray, b: np.ndarray) -> float:

@@ -156,8 +156,7 @@ class AircraftModel:
         rotor_m = (0.0, 0.0, 0.0)
         thrust = torque = (0.0, 0.0, 0.0, 0.0)
         if P.rotors_enabled and self.rotors is not None and max(omegas) > 0.0:
-            t, qq, rotor_m = self.rotors.forces(v_rel, (pr, qr, rr), omegas, h, rho)
-            thrust, torque = tuple(float(v) for v in t), tuple(float(v) for v in qq)
+            thrust, torque, rotor_m = self.rotors.forces(v_rel, (pr, qr, rr), omegas, h, rho)
             fz -= sum(thrust)  # F_Pz = -(T1 + T2 + T3 + T4)
             mx += rotor_m[0]
             my += rotor_m[1]

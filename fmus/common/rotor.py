@@ -100,14 +100,14 @@ def solve_rotor(vx, vy, vz, omega, rho, prm: RotorParams, iterations: int = 60):
 
 
 def rotor_torque(thrust, v_i, vx, vy, vz, omega, rho, prm: RotorParams):
-    """Eq (5): Q = (P_induced + P_profile) / Omega, P_induced = T (v_i - v_z),
-    P_profile = rho C_d0 b c Omega R^2 / 8 [(Omega R)^2 + v_x^2 + v_y^2]. Zero when stopped."""
-    omega = np.asarray(omega, float)
+    """Eq (5) for a spinning rotor (omega > 0; a stopped one has no torque):
+    Q = (P_induced + P_profile) / Omega, P_induced = T (v_i - v_z),
+    P_profile = rho C_d0 b c Omega R^2 / 8 [(Omega R)^2 + v_x^2 + v_y^2].
+    Plain arithmetic: floats or numpy arrays."""
     p_induced = thrust * (v_i - vz)
     p_profile = (rho * prm.cd0 * prm.blades * prm.chord * omega * prm.radius**2 / 8.0
-                 * ((omega * prm.radius) ** 2 + vx**2 + vy**2))
-    safe = np.where(omega > 0.0, omega, 1.0)
-    return np.where(omega > 0.0, (p_induced + p_profile) / safe, 0.0)
+                 * ((omega * prm.radius) ** 2 + vx * vx + vy * vy))
+    return (p_induced + p_profile) / omega
 
 
 def gyroscopic_moment(p: float, q: float, r: float, spin: float, omega: float,
@@ -140,12 +140,9 @@ def hub_velocities(v_rel: tuple[float, float, float], rates: tuple[float, float,
                    layout: RotorLayout) -> np.ndarray:
     """Eq (1): v_Pi = v_rel + omega x p_Pi/CG for the four hubs, as a (4, 3) array."""
     p, q, r = rates
-    out = np.empty((4, 3))
-    for i, (x, y, z) in enumerate(layout.positions()):
-        out[i, 0] = v_rel[0] + q * z - r * y
-        out[i, 1] = v_rel[1] + r * x - p * z
-        out[i, 2] = v_rel[2] + p * y - q * x
-    return out
+    u, v, w = v_rel
+    return np.array([(u + q * z - r * y, v + r * x - p * z, w + p * y - q * x)
+                     for x, y, z in layout.positions()])
 
 
 # --------------------------------------------------------------------------- lookup tables
@@ -186,38 +183,66 @@ class RotorTables:
                  params: RotorParams):
         self.grid = grid
         self.params = params
-        self._axes = grid.axes()
-        self._inv_dx = [1.0 / np.diff(a) for a in self._axes]
-        self._last = [len(a) - 2 for a in self._axes]
-        self.thrust = np.ascontiguousarray(thrust, dtype=float)
-        self.induced = np.ascontiguousarray(induced, dtype=float)
-        if self.thrust.shape != tuple(len(a) for a in self._axes):
+        axes = grid.axes()
+        self._axes = axes
+        # float32, as stored: the lookups touch 32 scattered corners each, and a table half the
+        # size stays in the processor's caches (and leaves room for the other FMUs' data)
+        self.thrust = np.ascontiguousarray(thrust, dtype=np.float32)
+        self.induced = np.ascontiguousarray(induced, dtype=np.float32)
+        if self.thrust.shape != tuple(len(a) for a in axes):
             raise ValueError("rotor table shape does not match its grid")
         strides = np.array(self.thrust.strides) // self.thrust.itemsize
         corners = np.array(list(itertools.product((0, 1), repeat=5)))
         self._strides = strides
         self._offsets = corners @ strides
-        self._corner_mask = corners.astype(bool)
+        self._corner_mask = corners.astype(bool)[None, :, :]
         self._flat = np.stack([self.thrust.ravel(), self.induced.ravel()], axis=1)
+        # Interval search on the non-uniform axes without a search per axis: each axis gets a
+        # uniform "cell -> interval" table with cells half as wide as its narrowest interval, so
+        # a cell holds at most one grid node and one comparison corrects the guess.
+        self._lo = np.array([a[0] for a in axes])
+        self._hi = np.array([a[-1] for a in axes])
+        cell = np.array([np.diff(a).min() / 2.0 for a in axes])
+        self._inv_cell = 1.0 / cell
+        guesses, knots, inv_dx, cell_offsets, knot_offsets = [], [], [], [], []
+        n_cells = n_knots = 0
+        for a, w in zip(axes, cell, strict=True):
+            count = int(np.ceil((a[-1] - a[0]) / w)) + 2
+            guesses.append(np.clip(np.searchsorted(a, a[0] + np.arange(count) * w,
+                                                   side="right") - 1, 0, len(a) - 2))
+            knots.append(np.append(a, a[-1] + 1.0))
+            inv_dx.append(np.append(1.0 / np.diff(a), (0.0, 0.0)))
+            cell_offsets.append(n_cells)
+            knot_offsets.append(n_knots)
+            n_cells += count
+            n_knots += len(a) + 1
+        self._guess = np.concatenate(guesses)
+        self._knots = np.concatenate(knots)
+        self._inv_dx = np.concatenate(inv_dx)
+        self._cell_offset = np.array(cell_offsets)
+        self._knot_offset = np.array(knot_offsets)
+        self._last_cell = np.array([len(g) - 1 for g in guesses])
+        self._last = np.array([len(a) - 2 for a in axes])
 
     def lookup(self, v_p: np.ndarray, omega: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
         """(T, v_i) for hub velocities v_p (n, 3), speeds omega (n,), altitude h."""
         n = len(omega)
-        query = (np.abs(v_p[:, 0]), np.abs(v_p[:, 1]), v_p[:, 2], np.asarray(omega, float),
-                 np.full(n, float(h)))
-        base = np.empty((n, 5), dtype=np.int64)
-        frac = np.empty((n, 5))
-        for d, x in enumerate(query):  # ufuncs rather than np.clip: this is the hot path
-            a = self._axes[d]
-            x = np.minimum(np.maximum(x, a[0]), a[-1])
-            i = np.minimum(a.searchsorted(x, side="right") - 1, self._last[d])
-            base[:, d] = i
-            frac[:, d] = (x - a[i]) * self._inv_dx[d][i]
-        idx = base @ self._strides
-        weights = np.where(self._corner_mask[None, :, :], frac[:, None, :],
-                           1.0 - frac[:, None, :]).prod(axis=2)
-        values = self._flat[idx[:, None] + self._offsets[None, :]]  # (n, 32, 2)
-        out = np.einsum("nc,nck->nk", weights, values)
+        q = np.empty((n, 5))
+        q[:, 0] = np.abs(v_p[:, 0])
+        q[:, 1] = np.abs(v_p[:, 1])
+        q[:, 2] = v_p[:, 2]
+        q[:, 3] = omega
+        q[:, 4] = h
+        q = np.minimum(np.maximum(q, self._lo), self._hi)
+        cells = np.minimum(((q - self._lo) * self._inv_cell).astype(np.intp), self._last_cell)
+        i = self._guess[cells + self._cell_offset]
+        i = np.minimum(i + (q >= self._knots[i + self._knot_offset + 1]), self._last)
+        j = i + self._knot_offset
+        frac = (q - self._knots[j]) * self._inv_dx[j]
+        weights = np.where(self._corner_mask, frac[:, None, :], 1.0 - frac[:, None, :]).prod(
+            axis=2)
+        values = self._flat[(i @ self._strides)[:, None] + self._offsets[None, :]]  # (n, 32, 2)
+        out = (weights[:, None, :] @ values.astype(float))[:, 0, :]
         return out[:, 0], out[:, 1]
 
     def save(self, path: Path) -> None:
@@ -279,24 +304,27 @@ class RotorSet:
         """Thrusts T_i (N), torques Q_i (N m) and the total moment eq (10) + eq (7) (N m).
 
         v_rel is the aircraft's velocity relative to the air in body axes, rates (p, q, r).
-        Returns (T, Q, (Mx, My, Mz)).
+        Returns (T, Q, (Mx, My, Mz)) with T and Q as tuples of floats. Scalar arithmetic after
+        the table lookup: numpy's per-call cost outweighs four rotors' worth of work.
         """
         v_p = hub_velocities(v_rel, rates, self.layout)
-        om = np.asarray(omegas, float)
-        with np.errstate(over="ignore", invalid="ignore"):  # a diverging state is caught later
-            thrust, v_i = self.tables.lookup(v_p, om, h)
-            thrust = np.where(om > 0.0, thrust, 0.0)
-            torque = rotor_torque(thrust, v_i, v_p[:, 0], v_p[:, 1], v_p[:, 2], om, rho,
-                                  self.params)
-        t1, t2, t3, t4 = (float(t) for t in thrust)
+        t_tab, vi_tab = self.tables.lookup(v_p, np.asarray(omegas, float), h)
+        prm = self.params
+        thrust, torque = [], []
+        for om, t, v_i, (vx, vy, vz) in zip(omegas, t_tab.tolist(), vi_tab.tolist(),
+                                           v_p.tolist(), strict=True):
+            spinning = om > 0.0  # a stopped rotor gives neither thrust nor torque
+            thrust.append(t if spinning else 0.0)
+            torque.append(rotor_torque(t, v_i, vx, vy, vz, om, rho, prm) if spinning else 0.0)
+        t1, t2, t3, t4 = thrust
         y_p, x_p = self.layout.y_p, self.layout.x_p
         mx = y_p * (t3 + t2 - t1 - t4)
         my = x_p * (t1 + t3 - t2 - t4)
         mz = 0.0
         for s, qi in zip(self.layout.spins, torque, strict=True):
-            mz -= s * float(qi)
-        for s, o in zip(self.layout.spins, om, strict=True):
-            gx, gy, _ = gyroscopic_moment(*rates, s, float(o), self.params)
+            mz -= s * qi
+        for s, o in zip(self.layout.spins, omegas, strict=True):
+            gx, gy, _ = gyroscopic_moment(*rates, s, float(o), prm)
             mx += gx
             my += gy
-        return thrust, torque, (mx, my, mz)
+        return tuple(thrust), tuple(torque), (mx, my, mz)

@@ -47,11 +47,13 @@ def effectiveness_matrix(b: np.ndarray, c: np.ndarray, x_p: float, y_p: float,
     ])
 
 
-def allocation_matrix(E: np.ndarray) -> np.ndarray:
-    """B_Q = E^-1 (pseudo-inverse when E is singular, as the literal matrix is)."""
-    if np.linalg.cond(E) < 1e12:
-        return np.linalg.inv(E)
-    return np.linalg.pinv(E)
+def allocation_matrix(E: np.ndarray, literal: bool = False) -> np.ndarray:
+    """B_Q = E^-1. The consistent matrix has orthogonal rows for equal rotors and is always
+    invertible; the literal one is (near) singular, so it gets a pseudo-inverse when its
+    condition number says so."""
+    if literal and np.linalg.cond(E) >= 1e12:
+        return np.linalg.pinv(E)
+    return np.linalg.inv(E)
 
 
 def _scale_to(B: np.ndarray, thrust: float, moment: np.ndarray, row: int,

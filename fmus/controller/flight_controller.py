@@ -149,7 +149,7 @@ class FlightController:
                                                 P.layout.y_p, P.layout.spins,
                                                 P.literal_allocation)
             if np.all(np.isfinite(E)) and np.all(np.isfinite(m_d)):
-                B = allocation.allocation_matrix(E)
+                B = allocation.allocation_matrix(E, P.literal_allocation)
                 w, case = allocation.saturate(B, P.thrust_desired, np.array(m_d),
                                               P.omega_min**2, w_max, P.saturation_mode)
                 out.rotors = tuple(float(v) for v in np.sqrt(w))

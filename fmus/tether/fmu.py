@@ -111,18 +111,26 @@ class Tether(AwesSlave):
             end = end + lead * vel
         wind = np.array([self.wind_x, self.wind_y, self.wind_z])
         self.length = self.length0 + self.reeled_out + lead * self.reel_speed
-        fa, fw = self.model.end_forces(end, vel, self.length, self.reel_speed, wind,
-                                       density(-end[2]))
+        model = self.model
+        _, fa, fw, _, _, lengths = model.segment_forces(model.pos, model.vel, end, vel,
+                                                        self.length, self.reel_speed, wind,
+                                                        density(-end[2]))
         self.force_x, self.force_y, self.force_z = (float(v) for v in fa)
         self.ground_force_x, self.ground_force_y, self.ground_force_z = (float(v) for v in fw)
         self.ground_force = float(np.linalg.norm(fw))
         self.aircraft_force = float(np.linalg.norm(fa))
         self.initial_length = self.length0
-        self.energy = self.model.energy(end, self.length)
+        self.energy = model.energy(end, self.length, lengths)
         self._publish_shape(end)
 
     def _publish_shape(self, end: np.ndarray) -> None:
         n = self.model.p.n_nodes + 1  # segments
+        if n == SHAPE_POINTS + 1:  # the points are the nodes
+            for i, (x, y, z) in enumerate(self.model.pos.tolist(), start=1):
+                setattr(self, f"node_{i}_x", x)
+                setattr(self, f"node_{i}_y", y)
+                setattr(self, f"node_{i}_z", z)
+            return
         if getattr(self, "_shape_n", None) != n:
             s = np.arange(1, SHAPE_POINTS + 1) * n / (SHAPE_POINTS + 1)
             self._shape_j = np.minimum(s.astype(int), n - 1)

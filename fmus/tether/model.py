@@ -61,7 +61,13 @@ class TetherModel:
         n = params.n_nodes
         self.pos = np.zeros((n, 3))
         self.vel = np.zeros((n, 3))
-        self._diag = np.arange(n)
+        self._eye3 = np.eye(3)
+        # flat positions of the 3x3 blocks (i, i), (i, i+1), (i+1, i) in a 3N x 3N matrix
+        block = np.arange(3)[:, None] * 3 * n + np.arange(3)[None, :]
+        nodes = np.arange(n)
+        self._blocks_diag = (nodes[:, None, None] * (9 * n + 3) + block).ravel()
+        self._blocks_up = (nodes[:-1, None, None] * (9 * n + 3) + 3 + block).ravel()
+        self._blocks_low = (nodes[:-1, None, None] * (9 * n + 3) + 9 * n + block).ravel()
 
     # ----------------------------------------------------------------- state set-up
     def straight(self, end: np.ndarray, end_velocity: np.ndarray) -> None:
@@ -116,7 +122,7 @@ class TetherModel:
         return nodes, f_aircraft, f_winch, tension, e, L
 
     def _jacobians(self, tension, e, L, length: float):
-        """Iteration-matrix Jacobians (3N x 3N) and dF_N/dp_end (3 x 3).
+        """Block-tridiagonal dF/dx and dF/dv (3N x 3N) and dF_N/dp_end (3 x 3).
 
         Every segment contributes its axial stiffness k e e^T and damping c e e^T, slack or not,
         plus the geometric stiffness (T/L)(I - e e^T) where it pulls. Counting slack segments
@@ -129,19 +135,18 @@ class TetherModel:
         k = (n + 1) * p.axial_stiffness / length
         c = (n + 1) * p.damping
         eet = e[:, :, None] * e[:, None, :]
-        geo = (tension / np.maximum(L, 1e-12))[:, None, None] * (np.eye(3)[None] - eet)
-        kb = k * eet + geo
+        kb = k * eet + (tension / np.maximum(L, 1e-12))[:, None, None] * (self._eye3 - eet)
         cb = c * eet
-        K = np.zeros((n, 3, n, 3))
-        C = np.zeros((n, 3, n, 3))
-        i = self._diag
-        K[i, :, i, :] = -(kb[:-1] + kb[1:])
-        C[i, :, i, :] = -(cb[:-1] + cb[1:])
-        j = i[:-1]
-        K[j, :, j + 1, :] = kb[1:-1]
-        K[j + 1, :, j, :] = kb[1:-1]
-        C[j, :, j + 1, :] = cb[1:-1]
-        C[j + 1, :, j, :] = cb[1:-1]
+        K = np.zeros(9 * n * n)
+        C = np.zeros(9 * n * n)
+        K[self._blocks_diag] = -(kb[:-1] + kb[1:]).ravel()
+        C[self._blocks_diag] = -(cb[:-1] + cb[1:]).ravel()
+        if n > 1:
+            off_k, off_c = kb[1:-1].ravel(), cb[1:-1].ravel()
+            K[self._blocks_up] = off_k
+            K[self._blocks_low] = off_k
+            C[self._blocks_up] = off_c
+            C[self._blocks_low] = off_c
         return K.reshape(3 * n, 3 * n), C.reshape(3 * n, 3 * n), kb[-1]
 
     def node_mass(self, length: float) -> float:
@@ -225,14 +230,16 @@ class TetherModel:
             out.append(f)
         return out[0], out[1]
 
-    def energy(self, end, length: float) -> float:
+    def energy(self, end, length: float, lengths: np.ndarray | None = None) -> float:
         """Kinetic + gravitational + elastic energy (J, ground datum): the nodes, the springs, and
         the weight of the half segment lumped into the aircraft end (its kinetic energy moves
         with the aircraft and is not counted here)."""
         p = self.p
         m = self.node_mass(length)
-        P = np.vstack([np.zeros(3), self.pos, np.asarray(end, float)])
-        L = np.linalg.norm(P[1:] - P[:-1], axis=1)
+        if lengths is None:
+            P = np.vstack([np.zeros(3), self.pos, np.asarray(end, float)])
+            lengths = np.linalg.norm(P[1:] - P[:-1], axis=1)
+        L = lengths
         seg = p.n_nodes + 1
         rest = length / seg
         k = seg * p.axial_stiffness / length
