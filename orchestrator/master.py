@@ -365,15 +365,20 @@ class Master:
         except ValueError:
             return None
 
+    def _slot(self, component: str, variable: str) -> int:
+        i = self.input_slot(component, variable)
+        if i is None:
+            raise SimulationError(f"{component}.{variable} is not a connected input")
+        return i
+
     def hold(self, component: str, variable: str, value: float | None) -> None:
         """Override a connected input from now on (None releases it)."""
-        i = self.input_slot(component, variable)
-        self.routes[component].held[i] = np.nan if value is None else value
+        self.routes[component].held[self._slot(component, variable)] = (
+            np.nan if value is None else value)
 
     def override_once(self, component: str, variable: str, value: float) -> None:
         """Override a connected input for the next step only."""
-        i = self.input_slot(component, variable)
-        self.routes[component].once[i] = value
+        self.routes[component].once[self._slot(component, variable)] = value
 
     # ----------------------------------------------------------------- life cycle
     def initialize(self, parameters: dict[str, dict[str, object]]) -> int:
