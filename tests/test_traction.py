@@ -29,6 +29,12 @@ def rot_y(a: float) -> np.ndarray:
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
+def hand_axes(theta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """L, M, N of the consistent rotation in frame A, written out by hand."""
+    s, c = math.sin(theta), math.cos(theta)
+    return np.array([-s, 0.0, -c]), np.array([0.0, -1.0, 0.0]), np.array([-c, 0.0, s])
+
+
 def frame_axes(frame: TractionFrame) -> np.ndarray:
     """Columns L, M, N of frame B expressed in A, from the frame's quaternion."""
     q = frame.rotation
@@ -60,10 +66,8 @@ def test_origin_eq11(l_min, h_min, radius, theta, expected):
 def test_consistent_rotation_axes(theta):
     """Default q_Y(theta_h + pi/2) q_X(pi): L = (-sin, 0, -cos), M = -Y, N = (-cos, 0, sin)."""
     axes = frame_axes(TractionFrame(elevation=theta))
-    s, c = math.sin(theta), math.cos(theta)
-    assert axes[:, 0] == pytest.approx([-s, 0.0, -c], abs=1e-12)
-    assert axes[:, 1] == pytest.approx([0.0, -1.0, 0.0], abs=1e-12)
-    assert axes[:, 2] == pytest.approx([-c, 0.0, s], abs=1e-12)
+    for k, axis in enumerate(hand_axes(theta)):
+        assert axes[:, k] == pytest.approx(axis, abs=1e-12)
     # the same matrix built independently: rotate by theta + pi/2 about Y after pi about X
     assert axes == pytest.approx(rot_y(theta + 0.5 * math.pi) @ rot_x(math.pi), abs=1e-12)
 
@@ -117,10 +121,7 @@ def test_literal_rotation_puts_L_along_axis():
 def test_to_frame_components_along_axes():
     """to_frame(O_B + a L + b M + c N) = (a, b, c) with the hand-computed axes."""
     frame = TractionFrame()
-    s, c = math.sin(TH), math.cos(TH)
-    L = np.array([-s, 0.0, -c])
-    M = np.array([0.0, -1.0, 0.0])
-    N = np.array([-c, 0.0, s])
+    L, M, N = hand_axes(TH)
     coeffs = (12.5, -7.0, 3.25)
     p = np.array(frame.origin) + coeffs[0] * L + coeffs[1] * M + coeffs[2] * N
     assert frame.to_frame(tuple(p)) == pytest.approx(coeffs, abs=1e-9)
@@ -212,10 +213,7 @@ def test_course_error_wrapped_across_cut(phi, turn):
 def test_guidance_through_frame_on_circle():
     """A point on the circle built in A from the frame axes, flying anticlockwise: r_ref = 0."""
     frame = TractionFrame()
-    s, c = math.sin(TH), math.cos(TH)
-    L = np.array([-s, 0.0, -c])
-    M = np.array([0.0, -1.0, 0.0])
-    N = np.array([-c, 0.0, s])
+    L, M, N = hand_axes(TH)
     for phi in np.linspace(-math.pi, math.pi, 9):
         p = np.array(frame.origin) + R_T * (math.cos(phi) * L + math.sin(phi) * M) - 20.0 * N
         v = 35.0 * (-math.sin(phi) * L + math.cos(phi) * M) - 2.0 * N
