@@ -99,12 +99,15 @@ def summarize(res: np.ndarray, *, radius: float, h_min: float, force_ref: float,
     return out
 
 
-def distance_to_reference(res: np.ndarray, ref: np.ndarray, t_from: float,
-                          duration: float) -> tuple[float, float]:
-    """Average and maximum |p(t) - p_ref(t)| over [t_from, t_from + duration] (m).
+def deviation_from_reference(res: np.ndarray, ref: np.ndarray, t_from: float,
+                             duration: float) -> dict[str, np.ndarray]:
+    """Deviation p(t) - p_ref(t) over [t_from, t_from + duration], split for a tethered aircraft.
 
     Positions are compared at equal times on the reference's time points. A run that ended early
-    (ground contact) is held at its last position for the rest of the window.
+    (ground contact) is held at its last position for the rest of the window. Returns ``time``,
+    ``distance`` |p - p_ref| (m), ``radial``, the part along the ground station's line of sight
+    to the reference position (signed, m; positive further out: mostly the tether reeled out),
+    and ``cross``, the part perpendicular to it (m; across the loop: radius and phase along it).
     """
     t = ref["time"]
     sel = (t >= t_from - 1e-9) & (t <= t_from + duration + 1e-9)
@@ -116,5 +119,16 @@ def distance_to_reference(res: np.ndarray, ref: np.ndarray, t_from: float,
     tw = t[sel]
     p = np.column_stack([np.interp(tw, res["time"], res[f"aircraft.{a}"]) for a in "xyz"])
     q = np.column_stack([ref[f"aircraft.{a}"][sel] for a in "xyz"])
-    d = np.linalg.norm(p - q, axis=1)
+    d = p - q
+    los = q / np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-12)
+    radial = np.einsum("ij,ij->i", d, los)
+    return {"time": tw, "distance": np.linalg.norm(d, axis=1), "radial": radial,
+            "cross": np.linalg.norm(d - radial[:, None] * los, axis=1)}
+
+
+def distance_to_reference(res: np.ndarray, ref: np.ndarray, t_from: float,
+                          duration: float) -> tuple[float, float]:
+    """Average and maximum |p(t) - p_ref(t)| over [t_from, t_from + duration] (m), at equal
+    times (see :func:`deviation_from_reference`)."""
+    d = deviation_from_reference(res, ref, t_from, duration)["distance"]
     return float(d.mean()), float(d.max())

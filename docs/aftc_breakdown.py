@@ -1,0 +1,136 @@
+"""What the distance kept by the AFTC is made of (docs/results.md, "Why not within 10 m").
+
+Runs the study's no-failure run and its four AFTC fault runs (12 m/s, seed 1, the project's
+parameter set, rudder stuck at 0 deg at the four points of the loop) and prints three markdown
+tables:
+
+1. per fault point: the average and maximum distance at equal times over one loop from the
+   fault, split at the maximum into the part along the ground station's line of sight (further
+   out: tether reeled out) and the part across it, and the extra tether reeled out by the end;
+2. per fault point: the flight condition from 1 s after detection to the end of that window,
+   against the same window of the no-failure run;
+3. the roll and yaw moment balance in that window at the bottom point: the terms of eq (9),
+   the surfaces and the rotors, averaged.
+
+    python docs/aftc_breakdown.py                                  # about 30 s
+    python docs/aftc_breakdown.py --set aircraft.motor_tau=0.02    # a variant (all runs)
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+
+from fmus.common.aero import AeroData
+from fmus.common.atmosphere import density
+from orchestrator import simulate
+from orchestrator.paper import fault_points
+from orchestrator.summary import deviation_from_reference, loop_phase
+
+POINTS = (("I", "bottom"), ("II", "ascending"), ("III", "top"), ("IV", "descending"))
+S, B, C = 0.76, 3.7, 0.22  # Table 1, as in ssp/parameters/airframe.ssv
+
+
+def moment_terms(res: np.ndarray, sel: np.ndarray, aero: AeroData) -> dict[str, float]:
+    """Mean roll and yaw moments (N m) over ``sel``: the beta, p and r terms of eq (9) and the
+    surface and rotor moments the aircraft FMU reports."""
+    acc = dict.fromkeys(("l_beta", "l_p", "l_r", "n_beta", "n_p", "n_r"), 0.0)
+    idx = np.flatnonzero(sel)
+    for i in idx:
+        va, alpha, beta = (float(res[f"aircraft.{k}"][i]) for k in ("airspeed", "alpha", "beta"))
+        qsb = 0.5 * density(float(res["aircraft.altitude"][i])) * va * va * S * B
+        p_hat = float(res["aircraft.p"][i]) * B / (2.0 * va)
+        r_hat = float(res["aircraft.r"][i]) * B / (2.0 * va)
+        d = aero.derivative
+        acc["l_beta"] += qsb * d("Cl_beta", alpha) * beta
+        acc["l_p"] += qsb * d("Cl_p", alpha) * p_hat
+        acc["l_r"] += qsb * d("Cl_r", alpha) * r_hat
+        acc["n_beta"] += qsb * d("Cn_beta", alpha) * beta
+        acc["n_p"] += qsb * d("Cn_p", alpha) * p_hat
+        acc["n_r"] += qsb * d("Cn_r", alpha) * r_hat
+    out = {k: v / len(idx) for k, v in acc.items()}
+    for axis, name in (("x", "l"), ("z", "n")):
+        out[f"{name}_surfaces"] = float(res[f"aircraft.surface_moment_{axis}"][sel].mean())
+        out[f"{name}_rotors"] = float(res[f"aircraft.rotor_moment_{axis}"][sel].mean())
+    return out
+
+
+def condition(res: np.ndarray, sel: np.ndarray, aero: AeroData) -> dict[str, float]:
+    """Mean flight condition over ``sel``."""
+    t = res["time"][sel]
+    lift = [aero.coefficients(a, 0.0, 0.0, q * C / (2.0 * v), 0.0, 0.0, de, 0.0)[2]
+            for a, q, v, de in zip(res["aircraft.alpha"][sel], res["aircraft.q"][sel],
+                                   res["aircraft.airspeed"][sel], res["aircraft.elevator"][sel],
+                                   strict=True)]
+    thrust = sum(res[f"aircraft.rotor_{k}_thrust"][sel] for k in range(1, 5))
+    return {
+        "airspeed": float(res["aircraft.airspeed"][sel].mean()),
+        "alpha": math.degrees(float(res["aircraft.alpha"][sel].mean())),
+        "beta": math.degrees(float(res["aircraft.beta"][sel].mean())),
+        "CL": float(np.mean(lift)),
+        "thrust": float(thrust.mean()),
+        "force": float(res["tether.ground_force"][sel].mean()),
+        "reel": float(res["winch.speed"][sel].mean()),
+        "rate": float(np.polyfit(t, np.unwrap(loop_phase(res)[sel]), 1)[0]),
+        "radius": float(res["controller.distance"][sel].mean()),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--set", action="append", default=[], metavar="COMPONENT.PARAMETER=VALUE",
+                        help="parameter override for every run, as for awes-cosim run")
+    overrides = parser.parse_args().set
+    aero = AeroData.load()
+    common = {"stop_time": 70.0, "plots": False, "progress": False, "keep_files": False,
+              "overrides": overrides}
+    ref = simulate(fault="none", **common)
+    period = float(ref.summary["loop_period_s"])
+    times = fault_points(ref.results)
+    runs = {p: simulate(fault_time=times[p], **common) for _, p in POINTS}
+
+    print("| point | avg / max distance (m) | at the max: along the line of sight / across (m) "
+          "| extra tether at the end (m) |")
+    print("|---|---|---|---|")
+    windows = {}
+    for label, p in POINTS:
+        r, tf = runs[p], times[p]
+        dev = deviation_from_reference(r.results, ref.results, tf, period)
+        k = int(np.argmax(dev["distance"]))
+        end = ref.results["time"] <= tf + period + 1e-9
+        extra = (np.interp(tf + period, r.results["time"], r.results["tether.length"])
+                 - float(ref.results["tether.length"][end][-1]))
+        print(f"| {label} {p} | {dev['distance'].mean():.1f} / {dev['distance'].max():.1f} | "
+              f"{dev['radial'][k]:.1f} / {dev['cross'][k]:.1f} | {extra:.1f} |")
+        t_det = r.summary["fault_detected_time_s"]
+        windows[p] = (t_det + 1.0, tf + period)
+
+    print("\n| point | run | airspeed (m/s) | alpha (deg) | beta (deg) | C_L | rotor thrust (N) "
+          "| ground tether force (N) | reel-out (m/s) | loop rate (rad/s) | radius (m) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for label, p in POINTS:
+        lo, hi = windows[p]
+        for name, r in (("no failure", ref), ("AFTC", runs[p])):
+            t = r.results["time"]
+            c = condition(r.results, (t >= lo) & (t <= hi), aero)
+            print(f"| {label} | {name} | {c['airspeed']:.1f} | {c['alpha']:.1f} | "
+                  f"{c['beta']:.1f} | {c['CL']:.2f} | {c['thrust']:.0f} | {c['force']:.0f} | "
+                  f"{c['reel']:.2f} | {c['rate']:.3f} | {c['radius']:.1f} |")
+
+    lo, hi = windows["bottom"]
+    print(f"\nMoment balance at point I, mean over {lo:.1f}-{hi:.1f} s (N m)\n")
+    print("| run | roll: C_lbeta beta | C_lp p | C_lr r | surfaces | rotors "
+          "| yaw: C_nbeta beta | C_np p | C_nr r | surfaces | rotors |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for name, r in (("no failure", ref), ("AFTC", runs["bottom"])):
+        t = r.results["time"]
+        m = moment_terms(r.results, (t >= lo) & (t <= hi), aero)
+        print(f"| {name} | " + " | ".join(f"{m[k]:.1f}" for k in (
+            "l_beta", "l_p", "l_r", "l_surfaces", "l_rotors",
+            "n_beta", "n_p", "n_r", "n_surfaces", "n_rotors")) + " |")
+
+
+if __name__ == "__main__":
+    main()
