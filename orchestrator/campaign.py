@@ -236,11 +236,15 @@ def add_parser(sub) -> None:
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on this Dask scheduler (tcp://host:8786) instead")
     p.add_argument("--out", default="campaign", metavar="DIR",
-                   help="output folder; rerun with the same folder to resume")
+                   help="output folder (default campaign/); rerun with the same folder to "
+                        "resume")
     p.add_argument("--seed", type=int, default=2026, help="campaign seed (default 2026)")
-    p.add_argument("--wind-min", type=float, default=8.0, metavar="M_PER_S")
-    p.add_argument("--wind-max", type=float, default=14.0, metavar="M_PER_S")
-    p.add_argument("--stop-time", type=float, default=70.0, metavar="S")
+    p.add_argument("--wind-min", type=float, default=8.0, metavar="M_PER_S",
+                   help="lowest mean wind of the uniform draw (default 8 m/s)")
+    p.add_argument("--wind-max", type=float, default=14.0, metavar="M_PER_S",
+                   help="highest mean wind of the uniform draw (default 14 m/s)")
+    p.add_argument("--stop-time", type=float, default=70.0, metavar="S",
+                   help="simulated time of every run (default 70 s)")
     p.add_argument("--fault-after", type=float, default=30.0, metavar="S",
                    help="earliest fault time (default 30 s, after the start-up transient)")
     p.add_argument("--no-aftc-too", action="store_true",
