@@ -6,12 +6,14 @@ These are whole-system runs (about 8 s each on one core); fixtures share them ac
 from __future__ import annotations
 
 import filecmp
+import importlib.util
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from fmus.common.aero import AeroData
 from orchestrator import simulate
 from orchestrator.summary import distance_to_reference, loop_phase
 
@@ -95,6 +97,28 @@ def test_with_aftc_the_fault_is_detected_and_the_loops_go_on(faults):
     _, lost = distance_to_reference(faults["none"].results, ref.results, 35.0,
                                     ref.summary["loop_period_s"])
     assert avg < 0.25 * lost  # the recovery keeps the path far better than no recovery
+
+
+def test_the_breakdown_moment_terms_add_up_to_the_aircraft_moments(faults):
+    """docs/aftc_breakdown.py splits the roll and yaw moments into the beta, p and r terms of
+    eq (9) plus the surfaces: their sum must be the aerodynamic moment the aircraft FMU applied,
+    in nominal flight and on the rotors after recovery; and the recovered rotors must be what
+    holds the yaw balance (the rudder is stuck at 0)."""
+    spec = importlib.util.spec_from_file_location(
+        "aftc_breakdown", Path(__file__).parents[1] / "docs" / "aftc_breakdown.py")
+    breakdown = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(breakdown)
+    aero = AeroData.load()
+    for run, t0 in ((faults["ref"], 40.0), (faults["aftc"], 40.0)):
+        res = run.results
+        sel = (res["time"] >= t0) & (res["time"] <= t0 + 10.0)
+        m = breakdown.moment_terms(res, sel, aero)
+        for axis, name in (("x", "l"), ("z", "n")):
+            total = sum(m[f"{name}_{k}"] for k in ("beta", "p", "r", "surfaces"))
+            applied = float(res[f"aircraft.aero_moment_{axis}"][sel].mean())
+            assert total == pytest.approx(applied, rel=1e-3, abs=1e-3)
+    m = breakdown.moment_terms(faults["aftc"].results, sel, aero)
+    assert m["n_surfaces"] == 0.0 and m["n_rotors"] > 0.0
 
 
 @pytest.mark.parametrize("wind", [8.0, 14.0])
