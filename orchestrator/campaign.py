@@ -240,11 +240,11 @@ def add_parser(sub) -> None:
                         "resume")
     p.add_argument("--seed", type=int, default=2026, help="campaign seed (default 2026)")
     p.add_argument("--wind-min", type=float, default=8.0, metavar="M_PER_S",
-                   help="lowest mean wind of the uniform draw (default 8 m/s)")
+                   help="lowest mean wind of the uniform draw (default %(default)s m/s)")
     p.add_argument("--wind-max", type=float, default=14.0, metavar="M_PER_S",
-                   help="highest mean wind of the uniform draw (default 14 m/s)")
+                   help="highest mean wind of the uniform draw (default %(default)s m/s)")
     p.add_argument("--stop-time", type=float, default=70.0, metavar="S",
-                   help="simulated time of every run (default 70 s)")
+                   help="simulated time of every run (default %(default)s s)")
     p.add_argument("--fault-after", type=float, default=30.0, metavar="S",
                    help="earliest fault time (default 30 s, after the start-up transient)")
     p.add_argument("--no-aftc-too", action="store_true",
