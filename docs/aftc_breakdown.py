@@ -14,29 +14,35 @@ tables:
 
     python docs/aftc_breakdown.py                                  # about 30 s
     python docs/aftc_breakdown.py --set aircraft.motor_tau=0.02    # a variant (all runs)
+    python docs/aftc_breakdown.py --prototype-rates                # findings.md's C_lr, C_np, C_nr
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import tempfile
+from pathlib import Path
 
 import numpy as np
 
-from fmus.common.aero import AeroData
+from fmus.common.aero import DEFAULT_FILE, AeroData, resolve
 from fmus.common.atmosphere import density
 from orchestrator import simulate
 from orchestrator.paper import fault_points
 from orchestrator.summary import deviation_from_reference, loop_phase
 
 POINTS = (("I", "bottom"), ("II", "ascending"), ("III", "top"), ("IV", "descending"))
-S, B, C = 0.76, 3.7, 0.22  # Table 1, as in ssp/parameters/airframe.ssv
+# findings.md's prototype: the rate derivatives as constants at the traction trim (C_L about 1)
+PROTOTYPE_RATES = {"Cl_r": 0.25, "Cn_p": -0.10, "Cn_r": -0.06}
 
 
 def moment_terms(res: np.ndarray, sel: np.ndarray, aero: AeroData) -> dict[str, float]:
     """Mean roll and yaw moments (N m) over ``sel``: the beta, p and r terms of eq (9) and the
     surface and rotor moments the aircraft FMU reports."""
     acc = dict.fromkeys(("l_beta", "l_p", "l_r", "n_beta", "n_p", "n_r"), 0.0)
+    S, B = aero.reference["S"], aero.reference["b"]  # checked against the airframe at start-up
     idx = np.flatnonzero(sel)
     for i in idx:
         va, alpha, beta = (float(res[f"aircraft.{k}"][i]) for k in ("airspeed", "alpha", "beta"))
@@ -60,6 +66,7 @@ def moment_terms(res: np.ndarray, sel: np.ndarray, aero: AeroData) -> dict[str, 
 def condition(res: np.ndarray, sel: np.ndarray, aero: AeroData) -> dict[str, float]:
     """Mean flight condition over ``sel``."""
     t = res["time"][sel]
+    C = aero.reference["c"]
     lift = [aero.coefficients(a, 0.0, 0.0, q * C / (2.0 * v), 0.0, 0.0, de, 0.0)[2]
             for a, q, v, de in zip(res["aircraft.alpha"][sel], res["aircraft.q"][sel],
                                    res["aircraft.airspeed"][sel], res["aircraft.elevator"][sel],
@@ -78,15 +85,38 @@ def condition(res: np.ndarray, sel: np.ndarray, aero: AeroData) -> dict[str, flo
     }
 
 
+def prototype_rates_file(folder: Path) -> str:
+    """The default data with findings.md's constant C_lr, C_np, C_nr, written into ``folder``."""
+    data = json.loads(resolve(DEFAULT_FILE).read_text())
+    data["derivatives"].update(PROTOTYPE_RATES)
+    data["description"] = "aero_default.json with the feasibility prototype's rate derivatives"
+    path = folder / "aero_prototype_rates.json"
+    path.write_text(json.dumps(data))
+    return str(path)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--set", action="append", default=[], metavar="COMPONENT.PARAMETER=VALUE",
                         help="parameter override for every run, as for awes-cosim run")
-    overrides = parser.parse_args().set
-    aero = AeroData.load()
+    parser.add_argument("--prototype-rates", action="store_true",
+                        help="fly findings.md's constant C_lr 0.25, C_np -0.10, C_nr -0.06 "
+                             "instead of the derived ones that follow C_L")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        overrides = list(args.set)
+        if args.prototype_rates:
+            path = prototype_rates_file(Path(tmp))
+            overrides += [f"aircraft.aero_data={path}", f"controller.aero_data={path}"]
+        report(overrides)
+
+
+def report(overrides: list[str]) -> None:
+    """Run the study's no-failure run and AFTC runs and print the three tables."""
     common = {"stop_time": 70.0, "plots": False, "progress": False, "keep_files": False,
               "overrides": overrides}
     ref = simulate(fault="none", **common)
+    aero = AeroData.load(ref.parameters["aircraft"]["aero_data"])
     period = float(ref.summary["loop_period_s"])
     times = fault_points(ref.results)
     runs = {p: simulate(fault_time=times[p], **common) for _, p in POINTS}
