@@ -43,13 +43,13 @@ def moment_terms(res: np.ndarray, sel: np.ndarray, aero: AeroData) -> dict[str, 
     surface and rotor moments the aircraft FMU reports."""
     acc = dict.fromkeys(("l_beta", "l_p", "l_r", "n_beta", "n_p", "n_r"), 0.0)
     S, B = aero.reference["S"], aero.reference["b"]  # checked against the airframe at start-up
+    d = aero.derivative
     idx = np.flatnonzero(sel)
     for i in idx:
         va, alpha, beta = (float(res[f"aircraft.{k}"][i]) for k in ("airspeed", "alpha", "beta"))
         qsb = 0.5 * density(float(res["aircraft.altitude"][i])) * va * va * S * B
         p_hat = float(res["aircraft.p"][i]) * B / (2.0 * va)
         r_hat = float(res["aircraft.r"][i]) * B / (2.0 * va)
-        d = aero.derivative
         acc["l_beta"] += qsb * d("Cl_beta", alpha) * beta
         acc["l_p"] += qsb * d("Cl_p", alpha) * p_hat
         acc["l_r"] += qsb * d("Cl_r", alpha) * r_hat
@@ -80,7 +80,7 @@ def condition(res: np.ndarray, sel: np.ndarray, aero: AeroData) -> dict[str, flo
         "thrust": float(thrust.mean()),
         "force": float(res["tether.ground_force"][sel].mean()),
         "reel": float(res["winch.speed"][sel].mean()),
-        "rate": float(np.polyfit(t, np.unwrap(loop_phase(res)[sel]), 1)[0]),
+        "rate": float(np.polyfit(t, loop_phase(res)[sel], 1)[0]),
         "radius": float(res["controller.distance"][sel].mean()),
     }
 
@@ -129,9 +129,9 @@ def report(overrides: list[str]) -> None:
         r, tf = runs[p], times[p]
         dev = deviation_from_reference(r.results, ref.results, tf, period)
         k = int(np.argmax(dev["distance"]))
-        end = ref.results["time"] <= tf + period + 1e-9
-        extra = (np.interp(tf + period, r.results["time"], r.results["tether.length"])
-                 - float(ref.results["tether.length"][end][-1]))
+        t_end = float(dev["time"][-1])
+        extra = float(np.interp(t_end, r.results["time"], r.results["tether.length"])
+                      - np.interp(t_end, ref.results["time"], ref.results["tether.length"]))
         print(f"| {label} {p} | {dev['distance'].mean():.1f} / {dev['distance'].max():.1f} | "
               f"{dev['radial'][k]:.1f} / {dev['cross'][k]:.1f} | {extra:.1f} |")
         t_det = r.summary["fault_detected_time_s"]

@@ -109,16 +109,16 @@ def test_the_breakdown_moment_terms_add_up_to_the_aircraft_moments(faults):
     breakdown = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(breakdown)
     aero = AeroData.load()
-    for run, t0 in ((faults["ref"], 40.0), (faults["aftc"], 40.0)):
-        res = run.results
-        sel = (res["time"] >= t0) & (res["time"] <= t0 + 10.0)
-        m = breakdown.moment_terms(res, sel, aero)
+    terms = {}
+    for key in ("ref", "aftc"):
+        res = faults[key].results
+        sel = (res["time"] >= 40.0) & (res["time"] <= 50.0)
+        m = terms[key] = breakdown.moment_terms(res, sel, aero)
         for axis, name in (("x", "l"), ("z", "n")):
             total = sum(m[f"{name}_{k}"] for k in ("beta", "p", "r", "surfaces"))
             applied = float(res[f"aircraft.aero_moment_{axis}"][sel].mean())
             assert total == pytest.approx(applied, rel=1e-3, abs=1e-3)
-    m = breakdown.moment_terms(faults["aftc"].results, sel, aero)
-    assert m["n_surfaces"] == 0.0 and m["n_rotors"] > 0.0
+    assert terms["aftc"]["n_surfaces"] == 0.0 and terms["aftc"]["n_rotors"] > 0.0
 
 
 @pytest.mark.parametrize("wind", [8.0, 14.0])
