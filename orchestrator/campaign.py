@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cli import positive
 from .parallel import dask_client, run_one
 from .summary import distance_to_reference
 
@@ -118,12 +119,14 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                  stop_time: float = 70.0, fault_after: float = 30.0,
                  no_aftc_too: bool = False, progress: bool = True) -> list[dict]:
     """Run (or resume) a campaign; rows stream into ``out/campaign.csv``. Returns all rows."""
-    from .simulation import RunOptions, resolve_structure
+    from .simulation import RunOptions, UsageError, resolve_structure
 
     if runs < 1:
-        raise ValueError(f"--runs must be at least 1, got {runs}")
+        raise UsageError(f"--runs {runs}: must be at least 1")
     if not 0 < wind_min <= wind_max:
-        raise ValueError(f"wind range {wind_min}-{wind_max} m/s is not valid")
+        raise UsageError(f"--wind-min {wind_min} --wind-max {wind_max}: need 0 < min <= max")
+    if not 0 <= fault_after < stop_time:
+        raise UsageError(f"--fault-after {fault_after}: must be in [0, --stop-time {stop_time})")
     out.mkdir(parents=True, exist_ok=True)
     table = out / "campaign.csv"
     settings = {"seed": seed, "wind_min": wind_min, "wind_max": wind_max,
@@ -132,7 +135,7 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
     if settings_file.exists() and table.exists():
         before = json.loads(settings_file.read_text())
         if before != settings:
-            raise ValueError(f"{out}: holds a campaign with other settings {before}; use "
+            raise UsageError(f"{out}: holds a campaign with other settings {before}; use "
                              "another --out")
     settings_file.write_text(json.dumps(settings, indent=2) + "\n")
     done = _read_done(table)
@@ -230,8 +233,8 @@ def add_parser(sub) -> None:
     """The `campaign` subcommand."""
     p = sub.add_parser("campaign", help="paired no-fault/fault runs at random wind and fault "
                                         "phase, in parallel (Dask)")
-    p.add_argument("--runs", type=int, default=40, metavar="N", help="rows (default 40)")
-    p.add_argument("--workers", type=int, default=2, metavar="N",
+    p.add_argument("--runs", type=positive(int), default=40, metavar="N", help="rows (default 40)")
+    p.add_argument("--workers", type=positive(int), default=2, metavar="N",
                    help="local worker processes (default 2)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on this Dask scheduler (tcp://host:8786) instead")
@@ -243,7 +246,7 @@ def add_parser(sub) -> None:
                    help="lowest mean wind of the uniform draw (default %(default)s m/s)")
     p.add_argument("--wind-max", type=float, default=14.0, metavar="M_PER_S",
                    help="highest mean wind of the uniform draw (default %(default)s m/s)")
-    p.add_argument("--stop-time", type=float, default=70.0, metavar="S",
+    p.add_argument("--stop-time", type=positive(float), default=70.0, metavar="S",
                    help="simulated time of every run (default %(default)s s)")
     p.add_argument("--fault-after", type=float, default=30.0, metavar="S",
                    help="earliest fault time (default 30 s, after the start-up transient)")

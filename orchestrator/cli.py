@@ -12,6 +12,20 @@ from . import __version__
 EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
 
 
+def positive(kind: type = float):
+    """An argparse type: a number of ``kind`` above zero (argparse names the option on error)."""
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"invalid {kind.__name__} value: {text!r}") from None
+        if not value > 0:
+            raise argparse.ArgumentTypeError(f"must be above 0, got {text}")
+        return value
+    parse.__name__ = f"positive {kind.__name__}"
+    return parse
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("structure", nargs="?", metavar="SSP_OR_SSD",
                    help="system structure to run (default: the built reference system)")
@@ -22,9 +36,9 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--turbulence", type=float, metavar="FRACTION",
                    help="uniform wind perturbation, fraction of the mean (paper: 0.1)")
     p.add_argument("--seed", type=int, metavar="N", help="seed of the wind perturbation")
-    p.add_argument("--stop-time", type=float, default=70.0, metavar="S",
+    p.add_argument("--stop-time", type=positive(float), default=70.0, metavar="S",
                    help="simulated time (default %(default)s s)")
-    p.add_argument("--step", type=float, metavar="S",
+    p.add_argument("--step", type=positive(float), metavar="S",
                    help="communication step (default: the structure's, 0.01 s)")
     p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"),
                    help="master algorithm (default: the structure's, gauss-seidel)")

@@ -13,12 +13,22 @@ from .build import BUILD_DIR
 def _fmu_table(md) -> list[str]:
     lines = [f"{md.modelName} (FMI {md.fmiVersion}, {md.generationTool}): {md.description or ''}",
              f"  {'variable':28s} {'causality':10s} {'type':8s} {'unit':7s} {'start':>12s}  "
-             "description"]
+             f"{'range':16s} description"]
     for v in md.modelVariables:
         start = "" if v.start is None else str(v.start)
         lines.append(f"  {v.name:28s} {v.causality:10s} {v.type:8s} {v.unit or '':7s} "
-                     f"{start[:12]:>12s}  {v.description or ''}")
+                     f"{start[:12]:>12s}  {_range(v):16s} {v.description or ''}")
     return lines
+
+
+def _range(v) -> str:
+    """The model description's min/max as '>= a', '<= b' or '[a, b]'; '' when unbounded."""
+    lo, hi = getattr(v, "min", None), getattr(v, "max", None)
+    if lo is not None and hi is not None:
+        return f"[{float(lo):.6g}, {float(hi):.6g}]"
+    if lo is not None:
+        return f">= {float(lo):.6g}"
+    return "" if hi is None else f"<= {float(hi):.6g}"
 
 
 def inspect_path(path: Path) -> str:

@@ -24,6 +24,7 @@ from __future__ import annotations
 import atexit
 import ctypes
 import hashlib
+import re
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -231,7 +232,10 @@ class Slave:
         for m in reversed(self.messages):
             if m.startswith(("[ERROR]", "[FATAL]", "[WARNING]")):
                 lines = [ln.strip() for ln in m.splitlines() if ln.strip()]
-                return lines[-1] if lines else m
+                last = lines[-1] if lines else m
+                # pythonfmu logs an exception as its repr: keep the FMU's own words
+                raised = re.fullmatch(r"(\[\w+\] )?\w+(Error|Exception)\((['\"])(.*)\3\)", last)
+                return f"{raised.group(1) or ''}{raised.group(4)}" if raised else last
         return "no message from the FMU"
 
     def close(self) -> None:

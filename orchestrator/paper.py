@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cli import positive
 from .parallel import TRAJECTORY, dask_client, run_one
 from .summary import distance_to_reference
 
@@ -248,7 +249,7 @@ def add_parser(sub) -> None:
     """The `paper` subcommand."""
     p = sub.add_parser("paper", help="reproduce section 4 of the paper: Figs 8-17, table.csv")
     p.add_argument("--out", default="paper", metavar="DIR", help="output folder (default paper/)")
-    p.add_argument("--workers", type=int, default=2, metavar="N",
+    p.add_argument("--workers", type=positive(int), default=2, metavar="N",
                    help="local worker processes (default 2)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="a Dask scheduler to run on instead")
     p.add_argument("--no-variants", action="store_true",

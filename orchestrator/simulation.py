@@ -131,6 +131,8 @@ def assemble_parameters(structure: ssp.SystemStructure, slaves: dict[str, Slave]
     """Bound parameters, then convenience options, then --set overrides."""
     params = {n: {k: p.value for k, p in c.parameters.items()}
               for n, c in structure.components.items()}
+    where = {(n, k): f"{p.origin}: {n}.{k}" for n, c in structure.components.items()
+             for k, p in c.parameters.items()}
     convenience = []
     if opt.wind is not None:
         convenience.append(("wind", "mean_speed", opt.wind, "--wind"))
@@ -144,18 +146,37 @@ def assemble_parameters(structure: ssp.SystemStructure, slaves: dict[str, Slave]
         if comp not in slaves or var not in slaves[comp].variables:
             raise UsageError(f"{flag}: the system has no {comp}.{var}")
         params[comp][var] = value
+        where[comp, var] = f"{flag} {value}"
     for text in opt.overrides:
         comp, var, value = parse_override(text)
-        where = f"--set {text}"
+        flag = f"--set {text}"
         if comp not in slaves:
-            raise UsageError(f"{where}: no component '{comp}' (components: {', '.join(slaves)})")
+            raise UsageError(f"{flag}: no component '{comp}' (components: {', '.join(slaves)})")
         v = slaves[comp].variables.get(var)
         if v is None:
-            raise UsageError(f"{where}: {comp} has no variable '{var}'")
+            raise UsageError(f"{flag}: {comp} has no variable '{var}'")
         if v.causality != "parameter" and v.causality != "input":
-            raise UsageError(f"{where}: {comp}.{var} is an {v.causality}, not a parameter")
-        params[comp][var] = _typed(value, v, structure.units, where)
+            raise UsageError(f"{flag}: {comp}.{var} is an {v.causality}, not a parameter")
+        params[comp][var] = _typed(value, v, structure.units, flag)
+        where[comp, var] = flag
+    for (comp, var), value in ((k, params[k[0]][k[1]]) for k in where):
+        v = slaves[comp].variables.get(var) if comp in slaves else None
+        reason = _out_of_range(v, value)
+        if reason:
+            raise UsageError(f"{where[comp, var]}: {reason}")
     return params
+
+
+def _out_of_range(v, value) -> str:
+    """Why a Real or Integer value violates its variable's min/max (model description), or ''."""
+    if v is None or v.type not in ("Real", "Integer") or isinstance(value, bool | str):
+        return ""
+    unit = f" {v.unit}" if getattr(v, "unit", None) and v.unit != "1" else ""
+    if v.min is not None and not float(value) >= float(v.min):
+        return f"{value:g}{unit} is below the minimum of {v.name}, {float(v.min):g}{unit}"
+    if v.max is not None and not float(value) <= float(v.max):
+        return f"{value:g}{unit} is above the maximum of {v.name}, {float(v.max):g}{unit}"
+    return ""
 
 
 def _param(params: dict, comp: str, name: str, slaves: dict[str, Slave], default=None):
@@ -219,6 +240,9 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
             order=opt.order or (m["order"].split() if "order" in m else None))
         if mopt.stop_time <= mopt.start_time:
             raise UsageError(f"--stop-time {mopt.stop_time}: must be after the start time")
+        if not 0 < mopt.step <= mopt.stop_time - mopt.start_time:
+            raise UsageError(f"--step {mopt.step}: must be above 0 and at most the simulated "
+                             f"time, {mopt.stop_time - mopt.start_time:g} s")
         if opt.order and sorted(opt.order) != sorted(slaves):
             raise UsageError(f"--order must name every component once: {', '.join(slaves)}")
         master = Master(structure, slaves, mopt)

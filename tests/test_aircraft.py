@@ -74,6 +74,15 @@ def test_rotational_equations_match_euler_equations():
     assert not np.isclose(literal[2], np.linalg.solve(J, -np.cross(w, J @ w))[2], rtol=1e-6)
 
 
+@pytest.mark.parametrize("jxz", [1.79, -1.79, 2.0])
+def test_an_inertia_that_is_not_positive_definite_is_refused(jxz):
+    """Jxx Jzz > Jxz^2 is the symmetric J's positive definiteness (with Jyy > 0); at and past
+    that bound J has a zero or negative eigenvalue and the constants are refused."""
+    assert np.linalg.eigvalsh([[1.74, 0, -jxz], [0, 0.28, 0], [-jxz, 0, 1.83]]).min() <= 0
+    with pytest.raises(ValueError, match="not positive definite"):
+        inertia_constants(1.74, 0.28, 1.83, jxz)
+
+
 def test_gravity_and_rotation_match_an_independent_rotation_matrix():
     """g_body = R^T (0, 0, g) with g_y = 2g(q2 q3 + q0 q1) (erratum 2); rotate() is R v."""
     rng = np.random.default_rng(5)

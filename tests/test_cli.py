@@ -40,6 +40,13 @@ def test_help_lists_the_commands_and_run_options():
     (["--scenario", "missing.toml"], "missing.toml: cannot read scenario"),
     (["missing.ssp"], "missing.ssp: no such file"),
     (["--set", "controller.elevator_trim=-5m"], "unit 'm' cannot be converted to 'rad'"),
+    (["--set", "tether.n_nodes=0"],
+     "--set tether.n_nodes=0: 0 is below the minimum of n_nodes, 1"),
+    (["--set", "controller.elevation=100deg"],
+     "1.74533 rad is above the maximum of elevation, 1.5708 rad"),
+    (["--wind", "-5"], "--wind -5.0: -5 m/s is below the minimum of mean_speed, 0 m/s"),
+    (["--turbulence", "2"], "--turbulence 2.0: 2 is above the maximum of turbulence, 1"),
+    (["--step", "5"], "--step 5.0: must be above 0 and at most the simulated time, 0.1 s"),
 ])
 def test_bad_input_gets_one_clear_line_and_exit_code_2(built, tmp_path, args, message):
     """No traceback, one line on stderr naming the option and value, exit code 2."""
@@ -51,18 +58,36 @@ def test_bad_input_gets_one_clear_line_and_exit_code_2(built, tmp_path, args, me
     assert "Traceback" not in out.stderr
 
 
+@pytest.mark.parametrize("args, message", [
+    (["run", "--step", "0"], "argument --step: must be above 0, got 0"),
+    (["campaign", "--runs", "0"], "argument --runs: must be above 0, got 0"),
+    (["paper", "--workers", "0"], "argument --workers: must be above 0, got 0"),
+    (["campaign", "--runs", "1", "--fault-after", "80"],
+     "--fault-after 80.0: must be in [0, --stop-time 70.0)"),
+])
+def test_bad_counts_and_times_are_refused_before_any_work(tmp_path, args, message):
+    """Zero or negative steps, runs and workers, and a fault after the end: exit code 2, the
+    option named, nothing written."""
+    out = cli(*args, "--out", str(tmp_path / "o"))
+    assert out.returncode == 2, out.stderr
+    assert message in out.stderr.splitlines()[-1]
+    assert "Traceback" not in out.stderr
+    assert not (tmp_path / "o").exists()
+
+
 def test_a_failing_fmu_is_reported_in_one_line_and_summary(built, tmp_path):
     """An FMU error names the component, the FMI call and the FMU's own message (exit 1), and
     the run folder says status failed."""
     out = cli("run", "--stop-time", "1", "--out", str(tmp_path / "r"), "--set",
-              "tether.n_nodes=0")
+              "aircraft.mass=0")
     assert out.returncode == 1
     line = out.stderr.strip()
     assert "\n" not in line
-    assert "tether: enterInitializationMode failed" in line and "n_nodes" in line
+    assert line.endswith("aircraft: enterInitializationMode failed at t = 0.000 s: "
+                         "mass = 0 kg: must be above 0"), line
     assert json.loads((tmp_path / "r" / "summary.json").read_text())["status"] == "failed"
     debug = cli("--debug", "run", "--stop-time", "1", "--out", str(tmp_path / "d"), "--set",
-                "tether.n_nodes=0")
+                "aircraft.mass=0")
     assert "Traceback" in debug.stderr
 
 

@@ -44,6 +44,41 @@ def test_variables_carry_units_descriptions_and_initial_unknowns(built, name):
     assert outputs and {u.variable.name for u in md.initialUnknowns} == outputs
 
 
+def test_parameter_ranges_are_in_the_model_description(built):
+    """Bounded parameters carry min/max (inclusive, FMI 2.0 2.2.7); every start value is inside."""
+    bounded = {}
+    for name in NAMES:
+        for v in fmpy.read_model_description(str(built[f"fmu:{name}"])).modelVariables:
+            if v.min is not None or v.max is not None:
+                bounded[f"{name}.{v.name}"] = (v.min, v.max)
+                start = float(v.start)
+                assert v.min is None or start >= float(v.min), v.name
+                assert v.max is None or start <= float(v.max), v.name
+    assert bounded["tether.n_nodes"] == ("1", None)
+    assert bounded["aircraft.mass"] == ("0", None)
+    assert bounded["wind.turbulence"] == ("0", "1")
+    assert float(bounded["controller.elevation"][1]) == pytest.approx(math.pi / 2)
+
+
+def test_an_fmu_rejects_an_out_of_range_parameter_in_any_tool(built):
+    """Plain fmpy (not our master) setting aircraft.mass = 0: enterInitializationMode fails and
+    the FMU's log names the variable. In a subprocess: pythonfmu 0.7 cannot free an instance
+    after a fatal error without crashing the host."""
+    script = (
+        "import fmpy\n"
+        "log = []\n"
+        "try:\n"
+        f"    fmpy.simulate_fmu({str(built['fmu:aircraft'])!r}, stop_time=0.1,\n"
+        "        start_values={'mass': 0.0}, fmi_type='CoSimulation', debug_logging=True,\n"
+        "        logger=lambda *a: log.append(a[-1].decode()))\n"
+        "except Exception as err:\n"
+        "    print('FAILED', err, log[-1], flush=True)\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=120)
+    assert "FAILED fmi2EnterInitializationMode" in out.stdout, out.stdout + out.stderr
+    assert "mass = 0 kg: must be above 0" in out.stdout
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_each_fmu_simulates_alone(built, name):
     """fmpy.simulate_fmu runs each FMU for 2 s with its default inputs and parameters."""

@@ -24,19 +24,27 @@ class Aircraft(AwesSlave):
         d = AircraftParams()
         par = self.declare
         declare_airframe_parameters(self)
-        par("mass", "parameter", d.mass, "kg", "Aircraft mass m_a (Table 1)")
-        par("g", "parameter", d.g, "m/s2", "Gravitational acceleration")
+        par("mass", "parameter", d.mass, "kg", "Aircraft mass m_a (Table 1)", positive=True)
+        par("g", "parameter", d.g, "m/s2", "Gravitational acceleration", minimum=0.0)
         par("aero_enabled", "parameter", True, description="Aerodynamic forces and moments on")
         par("rotors_enabled", "parameter", True, description="Rotor forces and moments on")
         declare_rotor_parameters(self)
-        par("motor_tau", "parameter", d.motor_tau, "s", "Rotor speed first-order lag")
-        par("motor_max", "parameter", d.motor_max, "rad/s", "Highest rotor speed the motors reach")
-        par("servo_tau", "parameter", d.servo_tau, "s", "Surface servo time constant")
-        par("servo_rate", "parameter", d.servo_rate, "rad/s", "Surface servo rate limit")
-        par("aileron_limit", "parameter", d.aileron_limit, "rad", "Aileron deflection limit")
-        par("elevator_limit", "parameter", d.elevator_limit, "rad", "Elevator deflection limit")
-        par("rudder_limit", "parameter", d.rudder_limit, "rad", "Rudder deflection limit")
-        par("substeps", "parameter", 1, description="RK4 sub-steps per communication step")
+        par("motor_tau", "parameter", d.motor_tau, "s", "Rotor speed first-order lag",
+            positive=True)
+        par("motor_max", "parameter", d.motor_max, "rad/s", "Highest rotor speed the motors reach",
+            positive=True)
+        par("servo_tau", "parameter", d.servo_tau, "s", "Surface servo time constant",
+            positive=True)
+        par("servo_rate", "parameter", d.servo_rate, "rad/s", "Surface servo rate limit",
+            positive=True)
+        par("aileron_limit", "parameter", d.aileron_limit, "rad", "Aileron deflection limit",
+            positive=True)
+        par("elevator_limit", "parameter", d.elevator_limit, "rad", "Elevator deflection limit",
+            positive=True)
+        par("rudder_limit", "parameter", d.rudder_limit, "rad", "Rudder deflection limit",
+            positive=True)
+        par("substeps", "parameter", 1, description="RK4 sub-steps per communication step",
+            minimum=1)
         for axis, value in zip("xyz", (185.0, 0.0, -130.0), strict=True):
             par(f"initial_{axis}", "parameter", value, "m",
                 f"Initial position {axis.upper()}, frame A")

@@ -20,16 +20,19 @@ from pathlib import Path
 
 import numpy as np
 
+from . import parameters
+
 DATA_FILE = Path(__file__).with_name("data") / "aero_default.json"
+TABLE1 = parameters.Airframe()
 
 
 @dataclass(frozen=True)
 class Airframe:
     """Geometry (Table 1) and the assumptions the paper does not give. Lengths in m, angles rad."""
 
-    S: float = 0.76  # wing area (Table 1)
-    b: float = 3.7  # span (Table 1)
-    c: float = 0.22  # mean chord (Table 1)
+    S: float = TABLE1.S  # wing area (Table 1)
+    b: float = TABLE1.b  # span (Table 1)
+    c: float = TABLE1.c  # mean chord (Table 1)
     taper: float = 0.5  # tip/root chord ratio
     a0: float = 2.0 * math.pi  # section lift slope (thin airfoil)
     e_span: float = 0.95  # span efficiency in the lift slope

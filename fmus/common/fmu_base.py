@@ -7,6 +7,9 @@
   InitialUnknowns say by leaving ``dependencies`` out.
 * In initialization mode outputs are refreshed from the current inputs and parameters on every
   get, so a master can iterate connected values to a fixed point before the first step.
+* Parameters may declare a valid range: written to the model description as ``min``/``max``
+  (FMI 2.0 section 2.2.7) and checked when the instance enters and leaves initialization mode, so
+  a value out of range fails with one message naming the variable, whatever tool sets it.
 * The instance checks that its class was imported from its own resources folder: pythonfmu runs
   every FMU in the host's interpreter, and two FMUs whose entry modules share a name would
   otherwise silently run the first one's code.
@@ -57,6 +60,7 @@ class AwesSlave(Fmi2Slave):
         self._cache: dict = {}
         self._real_names: dict[int, str] = {}  # value reference -> attribute, for fast gets
         self._real_inputs: dict[int, str] = {}  # settable Real variables
+        self._bounds: dict[str, tuple[float | None, float | None, bool]] = {}
         module = sys.modules.get(type(self).__module__)
         if module is not None:
             _KEPT_DICTS.append(vars(module))
@@ -97,10 +101,22 @@ class AwesSlave(Fmi2Slave):
                 "gives every build its own module names)")
 
     def declare(self, name: str, causality: str, start, unit: str = "1", description: str = "",
-                tunable: bool = False) -> None:
-        """Register attribute ``name`` as an FMI variable; its type follows ``start``."""
+                tunable: bool = False, minimum: float | None = None,
+                maximum: float | None = None, positive: bool = False) -> None:
+        """Register attribute ``name`` as an FMI variable; its type follows ``start``.
+
+        ``minimum``/``maximum`` bound the value (inclusive); ``positive`` asks for a value above
+        zero (written as min="0": FMI bounds are inclusive, the instance rejects zero itself).
+        """
         if unit not in UNITS:
             raise ValueError(f"unit {unit!r} of {name} is not in fmu_base.UNITS")
+        if positive:
+            minimum = 0.0 if minimum is None else max(minimum, 0.0)
+        if minimum is not None or maximum is not None:
+            self._bounds[name] = (minimum, maximum, positive)
+            out = check_bounds(name, start, unit, minimum, maximum, positive)
+            if out:
+                raise ValueError(f"start value of {out}")
         setattr(self, name, start)
         vtype = _TYPES[type(start)]
         kwargs = {"causality": _CAUSALITY[causality], "description": description}
@@ -127,9 +143,11 @@ class AwesSlave(Fmi2Slave):
 
     def enter_initialization_mode(self):
         self._initializing = True
+        self.check_parameters()
         self.setup()
 
     def exit_initialization_mode(self):
+        self.check_parameters()
         self.setup()
         self.start()
         self._initializing = False
@@ -153,6 +171,14 @@ class AwesSlave(Fmi2Slave):
         except (KeyError, IndexError, TypeError):
             super().set_real(vrs, values)
 
+    def check_parameters(self) -> None:
+        """Raise ValueError naming the first variable whose value is outside its declared range."""
+        for name, (lo, hi, strict) in self._bounds.items():
+            out = check_bounds(name, getattr(self, name), self._units.get(name, "1"), lo, hi,
+                               strict)
+            if out:
+                raise ValueError(out)
+
     def setup(self) -> None:
         """Build the physics objects from the current parameter values."""
 
@@ -173,6 +199,12 @@ class AwesSlave(Fmi2Slave):
             real = sv.find("Real")
             if real is not None and name in self._units:
                 real.set("unit", self._units[name])
+            typed = real if real is not None else sv.find("Integer")
+            if typed is not None and name in self._bounds:
+                lo, hi, _ = self._bounds[name]
+                for key, bound in (("min", lo), ("max", hi)):
+                    if bound is not None:
+                        typed.set(key, f"{bound:.16g}" if real is not None else str(int(bound)))
         used = sorted(set(self._units.values()))
         units = Element("UnitDefinitions")
         for u in used:
@@ -192,3 +224,16 @@ class AwesSlave(Fmi2Slave):
             for n in self._outputs:
                 SubElement(init_node, "Unknown", index=str(index[n]))
         return root
+
+
+def check_bounds(name: str, value, unit: str, minimum: float | None, maximum: float | None,
+                 positive: bool = False) -> str:
+    """'' if value is within its range, else a one-line reason naming the variable."""
+    shown = f"{name} = {value:g}" + ("" if unit == "1" else f" {unit}")
+    if positive and not value > 0:
+        return f"{shown}: must be above 0"
+    if minimum is not None and not value >= minimum:
+        return f"{shown}: must be at least {minimum:g}"
+    if maximum is not None and not value <= maximum:
+        return f"{shown}: must be at most {maximum:g}"
+    return ""

@@ -32,12 +32,12 @@ def declare_airframe_parameters(slave) -> None:
     par = slave.declare
     par("aero_data", "parameter", DEFAULT_FILE, description=(
         "Aerodynamic data file: a name in the FMU's data folder or an absolute path"))
-    par("S", "parameter", d.S, "m2", "Wing area S (Table 1)")
-    par("b", "parameter", d.b, "m", "Wing span b (Table 1)")
-    par("c", "parameter", d.c, "m", "Mean aerodynamic chord c-bar (Table 1)")
-    par("Jxx", "parameter", d.Jxx, "kg.m2", "Moment of inertia about x (Table 1)")
-    par("Jyy", "parameter", d.Jyy, "kg.m2", "Moment of inertia about y (Table 1)")
-    par("Jzz", "parameter", d.Jzz, "kg.m2", "Moment of inertia about z (Table 1)")
+    par("S", "parameter", d.S, "m2", "Wing area S (Table 1)", positive=True)
+    par("b", "parameter", d.b, "m", "Wing span b (Table 1)", positive=True)
+    par("c", "parameter", d.c, "m", "Mean aerodynamic chord c-bar (Table 1)", positive=True)
+    par("Jxx", "parameter", d.Jxx, "kg.m2", "Moment of inertia about x (Table 1)", positive=True)
+    par("Jyy", "parameter", d.Jyy, "kg.m2", "Moment of inertia about y (Table 1)", positive=True)
+    par("Jzz", "parameter", d.Jzz, "kg.m2", "Moment of inertia about z (Table 1)", positive=True)
     par("Jxz", "parameter", d.Jxz, "kg.m2", "Product of inertia J_xz (Table 1)")
 
 
@@ -45,18 +45,23 @@ def declare_rotor_parameters(slave) -> None:
     """Table 2 propeller parameters and the rotor layout."""
     d, lay = RotorParams(), RotorLayout()
     par = slave.declare
-    par("rotor_radius", "parameter", d.radius, "m", "Propeller radius R_p (Table 2)")
-    par("rotor_blades", "parameter", d.blades, description="Blades per propeller b_p (Table 2)")
-    par("rotor_chord", "parameter", d.chord, "m", "Blade effective chord c_p (Table 2)")
+    par("rotor_radius", "parameter", d.radius, "m", "Propeller radius R_p (Table 2)", positive=True)
+    par("rotor_blades", "parameter", d.blades, description="Blades per propeller b_p (Table 2)",
+        minimum=1)
+    par("rotor_chord", "parameter", d.chord, "m", "Blade effective chord c_p (Table 2)",
+        positive=True)
     par("rotor_theta0", "parameter", d.theta0, "rad", "Blade root angle theta_0 (Table 2)")
     par("rotor_theta1", "parameter", d.theta1, "rad", "Blade linear twist theta_1 (Table 2)")
     par("rotor_lift_slope", "parameter", d.lift_slope, "1",
-        "Blade airfoil lift slope a_p (Table 2)")
-    par("rotor_cd0", "parameter", d.cd0, "1", "Blade airfoil zero-lift drag C_d0 (Table 2)")
+        "Blade airfoil lift slope a_p (Table 2)", positive=True)
+    par("rotor_cd0", "parameter", d.cd0, "1", "Blade airfoil zero-lift drag C_d0 (Table 2)",
+        minimum=0.0)
     par("rotor_inertia", "parameter", d.inertia, "kg.m2",
-        "Rotor inertia about its axis J_P (Table 2)")
-    par("x_p", "parameter", lay.x_p, "m", "Longitudinal distance of the rotors from the CG")
-    par("y_p", "parameter", lay.y_p, "m", "Lateral distance of the rotors from the CG")
+        "Rotor inertia about its axis J_P (Table 2)", minimum=0.0)
+    par("x_p", "parameter", lay.x_p, "m", "Longitudinal distance of the rotors from the CG",
+        positive=True)
+    par("y_p", "parameter", lay.y_p, "m", "Lateral distance of the rotors from the CG",
+        positive=True)
 
 
 def rotor_params(slave) -> RotorParams:

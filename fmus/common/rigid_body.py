@@ -4,8 +4,15 @@ from __future__ import annotations
 
 
 def inertia_constants(Jxx: float, Jyy: float, Jzz: float, Jxz: float) -> tuple[float, ...]:
-    """c1..c9 of section 2.3 (Stevens & Lewis, Aircraft Control and Simulation, eq. 1.4-5)."""
+    """c1..c9 of section 2.3 (Stevens & Lewis, Aircraft Control and Simulation, eq. 1.4-5).
+
+    Raises ValueError unless the inertia matrix is positive definite (Jxx, Jyy, Jzz > 0 and
+    Jxx Jzz > Jxz^2): otherwise J^-1 does not exist or the body gains energy from nothing.
+    """
     gamma = Jxx * Jzz - Jxz**2
+    if not (Jxx > 0 and Jyy > 0 and Jzz > 0 and gamma > 0):
+        raise ValueError(f"inertia Jxx {Jxx:g}, Jyy {Jyy:g}, Jzz {Jzz:g}, Jxz {Jxz:g} kg.m2 is "
+                         "not positive definite (needs Jxx Jzz > Jxz^2)")
     return (
         ((Jyy - Jzz) * Jzz - Jxz**2) / gamma,
         (Jxx - Jyy + Jzz) * Jxz / gamma,

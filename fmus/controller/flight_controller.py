@@ -21,6 +21,7 @@ import numpy as np
 
 from ..common.aero import AeroData
 from ..common.atmosphere import density
+from ..common.parameters import Airframe
 from ..common.rigid_body import inertia_constants
 from ..common.rotor import RotorLayout, RotorTables, hub_velocities, rotor_torque
 from . import allocation
@@ -28,6 +29,7 @@ from .detection import DetectorParams, FaultDetector, desired_moment
 from .traction import TractionFrame, orbit_guidance
 
 RPM = 2.0 * math.pi / 60.0
+_TABLE1 = Airframe()
 CONTROL_DERIVATIVES = ("Cl_da", "Cl_dr", "Cm_de", "Cn_da", "Cn_dr")
 
 
@@ -53,14 +55,14 @@ class ControllerParams:
     zero_elevator_on_recovery: bool = True
     frame: TractionFrame = field(default_factory=TractionFrame)
     detector: DetectorParams = field(default_factory=DetectorParams)
-    # the controller's knowledge of the airframe
-    S: float = 0.76
-    b: float = 3.7
-    c: float = 0.22
-    Jxx: float = 1.74
-    Jyy: float = 0.28
-    Jzz: float = 1.83
-    Jxz: float = -0.02
+    # the controller's knowledge of the airframe (Table 1)
+    S: float = _TABLE1.S
+    b: float = _TABLE1.b
+    c: float = _TABLE1.c
+    Jxx: float = _TABLE1.Jxx
+    Jyy: float = _TABLE1.Jyy
+    Jzz: float = _TABLE1.Jzz
+    Jxz: float = _TABLE1.Jxz
     layout: RotorLayout = field(default_factory=RotorLayout)
 
 

@@ -25,9 +25,9 @@ class Controller(AwesSlave):
         super().__init__(**kwargs)
         d, f, det = ControllerParams(), TractionFrame(), DetectorParams()
         par = self.declare
-        par("period", "parameter", det.period, "s", "Control sampling period")
+        par("period", "parameter", det.period, "s", "Control sampling period", positive=True)
         par("force_ref", "parameter", d.force_ref, "N", "Tether force set point F_ref (Table 3)",
-            tunable=True)
+            tunable=True, minimum=0.0)
         par("k_winch", "parameter", d.k_winch, "1", "Winch force gain K_winch, (m/s)/N",
             tunable=True)
         par("k_c", "parameter", d.k_c, "1", "Circular path gain K_c", tunable=True)
@@ -35,11 +35,12 @@ class Controller(AwesSlave):
         par("k_r", "parameter", d.k_r, "s", "Rudder gain K_r, rad per rad/s", tunable=True)
         par("elevator_trim", "parameter", d.elevator_trim, "rad",
             "Elevator deflection in traction delta_e,T (Table 3)", tunable=True)
-        par("rudder_limit", "parameter", d.rudder_limit, "rad", "Rudder command limit")
+        par("rudder_limit", "parameter", d.rudder_limit, "rad", "Rudder command limit",
+            positive=True)
         par("thrust_desired", "parameter", d.thrust_desired, "N",
-            "Desired total rotor thrust F_Tz,d (Table 3)")
-        par("omega_min", "parameter", d.omega_min, "rad/s", "Omega_M,min (Table 2)")
-        par("omega_max", "parameter", d.omega_max, "rad/s", "Omega_M,max (Table 2)")
+            "Desired total rotor thrust F_Tz,d (Table 3)", minimum=0.0)
+        par("omega_min", "parameter", d.omega_min, "rad/s", "Omega_M,min (Table 2)", minimum=0.0)
+        par("omega_max", "parameter", d.omega_max, "rad/s", "Omega_M,max (Table 2)", positive=True)
         par("aftc_enabled", "parameter", d.aftc_enabled,
             description="Recovery on; fault detection runs either way")
         par("saturation_mode", "parameter", d.saturation_mode,
@@ -52,17 +53,20 @@ class Controller(AwesSlave):
             description="R_z with the printed + c2 r term")
         par("zero_elevator_on_recovery", "parameter", True,
             description="All surface commands to zero after detection (false: keep the trim)")
-        par("l_min", "parameter", f.l_min, "m", "Minimum tether length l_t,min (frame B)")
+        par("l_min", "parameter", f.l_min, "m", "Minimum tether length l_t,min (frame B)",
+            positive=True)
         par("h_min", "parameter", f.h_min, "m", "Minimum flight altitude h_min (frame B)")
-        par("radius", "parameter", f.radius, "m", "Helix radius R_t (frame B)")
-        par("elevation", "parameter", f.elevation, "rad", "Helix axis elevation theta_h")
+        par("radius", "parameter", f.radius, "m", "Helix radius R_t (frame B)", positive=True)
+        par("elevation", "parameter", f.elevation, "rad", "Helix axis elevation theta_h",
+            minimum=0.0, maximum=1.5707963267948966)
         par("literal_rotation", "parameter", False,
             description="q_Y by theta_h + pi as printed (default theta_h + pi/2)")
         par("residual_bandwidth", "parameter", det.bandwidth, "rad/s",
-            "Bandwidth of the R_2-norm low-pass filter")
-        par("residual_threshold", "parameter", det.threshold, "rad/s2", "Fault threshold")
+            "Bandwidth of the R_2-norm low-pass filter", positive=True)
+        par("residual_threshold", "parameter", det.threshold, "rad/s2", "Fault threshold",
+            positive=True)
         par("derivative_cutoff", "parameter", det.derivative_cutoff, "rad/s",
-            "Low-pass cut-off of the differentiated body rates")
+            "Low-pass cut-off of the differentiated body rates", positive=True)
         par("arm_time", "parameter", det.arm_time, "s", "Detector armed from this time")
         declare_airframe_parameters(self)
         declare_rotor_parameters(self)
@@ -108,6 +112,9 @@ class Controller(AwesSlave):
         self._next_sample = 0.0
 
     def setup(self) -> None:
+        if not self.omega_min < self.omega_max:
+            raise ValueError(f"omega_min = {self.omega_min:g} rad/s: must be below omega_max = "
+                             f"{self.omega_max:g} rad/s")
         if self.saturation_mode not in MODES:
             raise ValueError(f"controller saturation_mode must be one of {MODES}, "
                              f"got {self.saturation_mode!r}")

@@ -20,24 +20,28 @@ class Tether(AwesSlave):
         super().__init__(**kwargs)
         d = TetherParams()
         par = self.declare
-        par("n_nodes", "parameter", d.n_nodes, description="Number of lumped-mass nodes N_t")
-        par("breaking_load", "parameter", d.breaking_load, "N", "Breaking load F_bar")
+        par("n_nodes", "parameter", d.n_nodes, description="Number of lumped-mass nodes N_t",
+            minimum=1)
+        par("breaking_load", "parameter", d.breaking_load, "N", "Breaking load F_bar",
+            positive=True)
         par("breaking_strain", "parameter", d.breaking_strain, "1",
-            "Elongation eps_bar at the breaking load")
-        par("diameter", "parameter", d.diameter, "m", "Tether diameter")
-        par("mass_per_length", "parameter", d.mass_per_length, "kg/m", "Mass per unit length")
+            "Elongation eps_bar at the breaking load", positive=True)
+        par("diameter", "parameter", d.diameter, "m", "Tether diameter", minimum=0.0)
+        par("mass_per_length", "parameter", d.mass_per_length, "kg/m", "Mass per unit length",
+            positive=True)
         par("drag_coefficient", "parameter", d.drag_coefficient, "1",
-            "Drag coefficient of the tether in normal flow")
+            "Drag coefficient of the tether in normal flow", minimum=0.0)
         par("damping", "parameter", d.damping, "N.s/m",
-            "Total damping c_t (each segment (N_t + 1) c_t)")
-        par("g", "parameter", d.g, "m/s2", "Gravitational acceleration")
+            "Total damping c_t (each segment (N_t + 1) c_t)", minimum=0.0)
+        par("g", "parameter", d.g, "m/s2", "Gravitational acceleration", minimum=0.0)
         par("drag_enabled", "parameter", True, description="Aerodynamic drag on the segments")
         par("extrapolate_end", "parameter", True,
             description="Move the aircraft end with its velocity within a step "
                         "(false: hold it, zero-order hold)")
-        par("substeps", "parameter", 1, description="ROS2 sub-steps per communication step")
+        par("substeps", "parameter", 1, description="ROS2 sub-steps per communication step",
+            minimum=1)
         par("initial_tension", "parameter", 700.0, "N",
-            "Tension of the straight initial tether; sets the initial length")
+            "Tension of the straight initial tether; sets the initial length", positive=True)
         for axis, value in zip("xyz", (180.0, 0.0, -100.0), strict=True):
             par(f"aircraft_{axis}", "input", value, "m",
                 f"Aircraft position {axis.upper()}, frame A")
@@ -83,8 +87,6 @@ class Tether(AwesSlave):
 
     def setup(self) -> None:
         params = self._params()
-        if params.n_nodes < 1:
-            raise ValueError(f"tether n_nodes must be at least 1, got {params.n_nodes}")
         self.model = TetherModel(params)
 
     def _place(self) -> None:

@@ -13,7 +13,8 @@ class Winch(AwesSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.declare("tau", "parameter", 0.16, "s", "Closed-loop time constant tau_w (Table 1)")
+        self.declare("tau", "parameter", 0.16, "s", "Closed-loop time constant tau_w (Table 1)",
+                     positive=True)
         self.declare("initial_speed", "parameter", 0.0, "m/s", "Reel-out speed at the start")
         self.declare("speed_ref", "input", 0.0, "m/s", "Reference reel-out speed v_t_ref")
         self.declare("speed", "output", 0.0, "m/s", "Reel-out speed v_t")

@@ -13,12 +13,15 @@ class Wind(AwesSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.declare("mean_speed", "parameter", 12.0, "m/s", "Mean wind speed along X")
+        self.declare("mean_speed", "parameter", 12.0, "m/s", "Mean wind speed along X",
+                     minimum=0.0)
         self.declare("turbulence", "parameter", 0.1, "1",
-                     "Perturbation amplitude as a fraction of the mean (uniform in +/- this)")
+                     "Perturbation amplitude as a fraction of the mean (uniform in +/- this)",
+                     minimum=0.0, maximum=1.0)
         self.declare("seed", "parameter", 1, description="Seed of the perturbation")
         self.declare("gust_interval", "parameter", 1.0, "s",
-                     "Time between independent perturbation knots (linear in between)")
+                     "Time between independent perturbation knots (linear in between)",
+                     positive=True)
         for axis in "xyz":
             self.declare(f"wind_{axis}", "output", 0.0, "m/s", f"Wind velocity, {axis.upper()} "
                          "component in frame A")
