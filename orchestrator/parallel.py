@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import sys
 import tempfile
 from pathlib import Path
 
@@ -29,6 +30,11 @@ def dask_client(workers: int = 2, scheduler: str | None = None):
     if scheduler:
         client = Client(scheduler)
         try:
+            threads = max(client.nthreads().values(), default=1)
+            if threads > 1:
+                print(f"awes-cosim: note: the workers of {scheduler} run up to {threads} threads "
+                      "each; these FMUs run Python code under the GIL, so one thread per process "
+                      "(dask worker --nthreads 1) is faster", file=sys.stderr)
             yield client
         finally:
             client.close()

@@ -2,8 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 
@@ -54,17 +60,45 @@ def test_paper_faults_are_detected_and_aftc_keeps_the_path(paper):
         assert off["max_distance_m"] > 60.0  # without recovery the path is lost
 
 
+@contextlib.contextmanager
+def dask_cluster_processes(tmp_path):
+    """A Dask cluster as a user starts one: `dask scheduler` and a `dask worker`, as processes."""
+    file = tmp_path / "scheduler.json"
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
+                               "--scheduler-file", str(file), "--port", "0",
+                               "--dashboard-address", ":0"], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        deadline = time.monotonic() + 60
+        while not file.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        address = json.loads(file.read_text())["address"]
+        procs.append(subprocess.Popen(
+            [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers", "1",
+             "--nthreads", "1", "--no-dashboard"], env=env, cwd=tmp_path,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        yield address
+    finally:
+        for proc in reversed(procs):
+            proc.terminate()
+            proc.wait(timeout=30)
+
+
 @pytest.fixture(scope="module")
 def campaign(built, tmp_path_factory):
+    """Two rows on a LocalCluster, then resumed to three on a scheduler given by address."""
     out = tmp_path_factory.mktemp("campaign")
     kw = {"workers": 2, "seed": 7, "stop_time": 50.0, "fault_after": 20.0, "progress": False}
     first = run_campaign(out, 2, **kw)
-    more = run_campaign(out, 3, **kw)
+    with dask_cluster_processes(tmp_path_factory.mktemp("cluster")) as address:
+        more = run_campaign(out, 3, **{**kw, "scheduler": address})
     return out, first, more, kw
 
 
 def test_campaign_streams_rows_and_resumes(campaign):
-    """Two rows, then a third: the resumed campaign computes only the missing row."""
+    """Two rows, then a third: the resumed campaign (on a `dask scheduler` / `dask worker`
+    cluster reached by its address, the --scheduler path) computes only the missing row."""
     out, first, more, _ = campaign
     assert [r["run"] for r in first] == ["0", "1"]
     assert [r["run"] for r in more] == ["0", "1", "2"]
@@ -98,3 +132,21 @@ def test_a_campaign_row_replays_alone(campaign):
                                   load_results(out / "replay_ref" / "results.csv"),
                                   float(row["fault_time_s"]), float(row["loop_period_s"]))
     assert again[1] == pytest.approx(float(row["max_distance_m"]), rel=1e-5)
+
+
+def test_a_cluster_with_threaded_workers_gets_a_note(capsys):
+    """Workers with two threads: dask_client says that one thread per process is faster; with one
+    thread it says nothing."""
+    import logging
+
+    from dask.distributed import LocalCluster
+
+    from orchestrator.parallel import dask_client
+
+    for threads, noted in ((2, True), (1, False)):
+        with LocalCluster(n_workers=1, threads_per_worker=threads, processes=False,
+                          dashboard_address=None, silence_logs=logging.ERROR) as cluster:
+            with dask_client(scheduler=cluster.scheduler_address) as client:
+                assert client.submit(sum, [1, 2]).result() == 3
+        err = capsys.readouterr().err
+        assert ("--nthreads 1" in err) is noted, err
