@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import positive
-from .parallel import dask_client, run_one
+from .cli import add_replace_option, positive
+from .parallel import dask_client, run_one, system_archive
 from .summary import distance_to_reference
 
 FIELDS = ["run", "wind_mps", "seed", "fault_time_s", "fault_phase_deg", "fault_position",
@@ -55,9 +55,12 @@ def nearest_position(phase_deg: float) -> str:
     return min(POSITIONS, key=lambda p: abs((phase_deg - p[1] + 180.0) % 360.0 - 180.0))[0]
 
 
-def replay_commands(row: dict, stop_time: float, out: str) -> tuple[str, str]:
-    """The two `awes-cosim run` commands that recompute a row alone."""
-    common = f"--wind {row['wind_mps']} --seed {row['seed']} --stop-time {stop_time:g} --no-plots"
+def replay_commands(row: dict, stop_time: float, out: str, system: str = ""
+                    ) -> tuple[str, str]:
+    """The two `awes-cosim run` commands that recompute a row alone (``system``: the structure
+    and --replace arguments of a campaign on another system)."""
+    common = (f"{system + ' ' if system else ''}--wind {row['wind_mps']} --seed {row['seed']} "
+              f"--stop-time {stop_time:g} --no-plots")
     ref = f"{out}/replay_{row['run']}_no_fault"
     return (f"awes-cosim run {common} --fault none --out {ref}",
             f"awes-cosim run {common} --fault rudder-stuck --fault-time {row['fault_time_s']} "
@@ -117,9 +120,15 @@ def _cell(v) -> str:
 def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None = None,
                  seed: int = 2026, wind_min: float = 8.0, wind_max: float = 14.0,
                  stop_time: float = 70.0, fault_after: float = 30.0,
-                 no_aftc_too: bool = False, progress: bool = True) -> list[dict]:
-    """Run (or resume) a campaign; rows stream into ``out/campaign.csv``. Returns all rows."""
-    from .simulation import RunOptions, UsageError, resolve_structure
+                 no_aftc_too: bool = False, progress: bool = True, structure: str | None = None,
+                 replace: tuple[str, ...] = ()) -> list[dict]:
+    """Run (or resume) a campaign; rows stream into ``out/campaign.csv``. Returns all rows.
+
+    ``structure`` and ``replace`` run it on another system than the built reference one.
+    """
+    import shlex
+
+    from .simulation import UsageError
 
     if runs < 1:
         raise UsageError(f"--runs {runs}: must be at least 1")
@@ -127,20 +136,24 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
         raise UsageError(f"--wind-min {wind_min} --wind-max {wind_max}: need 0 < min <= max")
     if not 0 <= fault_after < stop_time:
         raise UsageError(f"--fault-after {fault_after}: must be in [0, --stop-time {stop_time})")
+    archive = system_archive(structure, replace)  # checks the system before any output
+    system = [str(Path(structure).resolve())] if structure else []
+    system += [f"--replace={r.partition('=')[0]}={Path(r.partition('=')[2]).resolve()}"
+               for r in replace]
     out.mkdir(parents=True, exist_ok=True)
     table = out / "campaign.csv"
     settings = {"seed": seed, "wind_min": wind_min, "wind_max": wind_max,
-                "stop_time": stop_time, "fault_after": fault_after, "no_aftc_too": no_aftc_too}
+                "stop_time": stop_time, "fault_after": fault_after, "no_aftc_too": no_aftc_too,
+                "system": system}
     settings_file = out / "campaign.json"
     if settings_file.exists() and table.exists():
-        before = json.loads(settings_file.read_text())
+        before = {"system": [], **json.loads(settings_file.read_text())}
         if before != settings:
             raise UsageError(f"{out}: holds a campaign with other settings {before}; use "
                              "another --out")
     settings_file.write_text(json.dumps(settings, indent=2) + "\n")
     done = _read_done(table)
     todo = [i for i in range(runs) if i not in done]
-    archive = resolve_structure(RunOptions()).read_bytes()
     new_file = not table.exists()
     bar = _Bar(len(todo), enabled=progress)
     with table.open("a", newline="") as f:
@@ -160,7 +173,7 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                     row = fut.result()
                     if row.get("fault_time_s") is not None:
                         row["replay_reference"], row["replay_fault"] = replay_commands(
-                            row, stop_time, str(out))
+                            row, stop_time, str(out), shlex.join(system))
                     writer.writerow({k: _cell(row.get(k)) for k in FIELDS})
                     f.flush()
                     done[row["run"]] = {k: _cell(row.get(k)) for k in FIELDS}
@@ -252,13 +265,17 @@ def add_parser(sub) -> None:
                    help="earliest fault time (default 30 s, after the start-up transient)")
     p.add_argument("--no-aftc-too", action="store_true",
                    help="also run every fault without AFTC")
+    p.add_argument("--structure", metavar="SSP_OR_SSD",
+                   help="system to run (default: the built reference system)")
+    add_replace_option(p)
 
 
 def run_command(args) -> int:
     """Handler of `awes-cosim campaign`."""
     rows = run_campaign(Path(args.out), args.runs, args.workers, args.scheduler, args.seed,
                         args.wind_min, args.wind_max, args.stop_time, args.fault_after,
-                        args.no_aftc_too, progress=True)
+                        args.no_aftc_too, progress=True, structure=args.structure,
+                        replace=tuple(args.replace))
     ok = [r for r in rows if r.get("status") == "completed"]
     det = [r for r in ok if r.get("detected") == "True"]
     fa = [r for r in rows if r.get("false_alarm") == "True"]

@@ -26,6 +26,13 @@ def positive(kind: type = float):
     return parse
 
 
+def add_replace_option(p: argparse.ArgumentParser) -> None:
+    """--replace COMPONENT=FMU (repeatable), shared by run, paper and campaign."""
+    p.add_argument("--replace", action="append", default=[], metavar="COMPONENT=FMU",
+                   help="run the system with another FMU for a component (repeatable); it must "
+                        "have the component's connectors and bound parameters")
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("structure", nargs="?", metavar="SSP_OR_SSD",
                    help="system structure to run (default: the built reference system)")
@@ -56,6 +63,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    metavar="COMPONENT.PARAMETER=VALUE",
                    help="override a parameter (repeatable); Real values may carry a unit, "
                         "e.g. controller.elevator_trim=-4deg")
+    add_replace_option(p)
     p.add_argument("--scenario", metavar="FILE", help="TOML or JSON file of timed events")
     p.add_argument("--reference", metavar="DIR",
                    help="a reference run's folder: add the distance to its trajectory over one "
@@ -98,7 +106,7 @@ def _run(args) -> int:
         order=args.order.split(",") if args.order else None, wind=args.wind,
         turbulence=args.turbulence, seed=args.seed, fault=args.fault,
         fault_time=args.fault_time, fault_value_deg=args.fault_value,
-        aftc=False if args.no_aftc else None, overrides=args.overrides,
+        aftc=False if args.no_aftc else None, overrides=args.overrides, replace=args.replace,
         scenario_file=args.scenario, out_dir=args.out, plots=not args.no_plots,
         progress=not args.quiet, reference=args.reference, debug=args.debug)
     result = simulate(opt)

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import positive
-from .parallel import TRAJECTORY, dask_client, run_one
+from .cli import add_replace_option, positive
+from .parallel import TRAJECTORY, dask_client, run_one, system_archive
 from .summary import distance_to_reference
 
 POINTS = (("I", "bottom", math.pi), ("II", "ascending", 1.5 * math.pi), ("III", "top", 0.0),
@@ -114,16 +114,15 @@ def _row(point: str, label: str, aftc: bool, tf: float, run: dict, ref: dict,
 
 def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: float = 12.0,
               seed: int = 1, variants: bool = True, overrides: tuple[str, ...] = (),
-              keep_runs: bool = False, log=print) -> dict:
+              keep_runs: bool = False, structure: str | None = None,
+              replace: tuple[str, ...] = (), log=print) -> dict:
     """Run the study and write its figures and tables into ``out``; returns the tables.
 
     Every variant is a study of its own: its own no-failure run, fault points and distances, so
     a variant that changes the nominal flight (or raises a false alarm) is judged on its own path.
     """
-    from .simulation import RunOptions, resolve_structure
-
+    archive = system_archive(structure, replace)  # checks the system before any output
     out.mkdir(parents=True, exist_ok=True)
-    archive = resolve_structure(RunOptions()).read_bytes()
     base = {"wind": wind, "seed": seed, "stop_time": 70.0, "plots": keep_runs,
             "keep_files": keep_runs}
     studies = {"project": tuple(overrides)}
@@ -263,13 +262,17 @@ def add_parser(sub) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="COMPONENT.PARAMETER=VALUE",
                    help="parameter override for every run of the study (repeatable)")
+    p.add_argument("--structure", metavar="SSP_OR_SSD",
+                   help="system to run (default: the built reference system)")
+    add_replace_option(p)
 
 
 def run_command(args) -> int:
     """Handler of `awes-cosim paper`."""
     tables = reproduce(Path(args.out), args.workers, args.scheduler, wind=args.wind,
                        seed=args.seed, variants=not args.no_variants,
-                       overrides=tuple(args.overrides), keep_runs=args.keep_runs)
+                       overrides=tuple(args.overrides), keep_runs=args.keep_runs,
+                       structure=args.structure, replace=tuple(args.replace))
     for r in tables["rows"]:
         print(f"  {r['point']:>3} {r['position']:10s} AFTC {'on ' if r['aftc'] else 'off'}: "
               f"delay {_fmt(r.get('detection_delay_s')) or '-':>6} s, distance avg "

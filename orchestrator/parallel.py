@@ -49,6 +49,18 @@ def dask_client(workers: int = 2, scheduler: str | None = None):
         cluster.close()
 
 
+def system_archive(structure: str | None = None, replace: list[str] | tuple[str, ...] = ()
+                   ) -> bytes:
+    """What the workers run: the built reference system or ``structure`` (.ssp or .ssd), with
+    ``COMPONENT=FMU`` replacements, as one self-contained .ssp archive."""
+    from . import ssp
+    from .build import BUILD_DIR
+    from .simulation import RunOptions, resolve_structure
+
+    path = resolve_structure(RunOptions(structure=structure))
+    return ssp.bundle(path, [BUILD_DIR / "fmus"], ssp.parse_replacements(replace))
+
+
 def materialize(archive: bytes) -> str:
     """Write an .ssp archive received as bytes to this process's temp folder (once)."""
     key = hashlib.sha256(archive).hexdigest()[:16]

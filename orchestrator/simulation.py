@@ -50,6 +50,7 @@ class RunOptions:
     fault_value_deg: float = 0.0
     aftc: bool | None = None
     overrides: list[str] = field(default_factory=list)
+    replace: list[str] = field(default_factory=list)  # COMPONENT=FMU: swap a subsystem
     scenario_file: str | None = None
     out_dir: str | None = None
     plots: bool = True
@@ -211,7 +212,13 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
     if opt.fault not in ("rudder-stuck", "none"):
         raise UsageError(f"--fault {opt.fault}: expected rudder-stuck or none")
     path = resolve_structure(opt)
+    replacements = ssp.parse_replacements(opt.replace)
     structure = ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"])
+    try:
+        ssp.replace_components(structure, replacements)
+    except ssp.SystemStructureError:
+        structure.close()
+        raise
     slaves: dict[str, Slave] = {}
     master = None
     if not opt.keep_files:

@@ -14,6 +14,7 @@ it is converted to the FMU variable's unit through their base-unit factors (SSP 
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import shutil
@@ -256,6 +257,79 @@ def read(path: str | os.PathLike, fmu_dirs: list[Path] | None = None) -> SystemS
     finally:
         if files.archive:
             files.archive.close()
+
+
+def parse_replacements(items: list[str] | tuple[str, ...] | None) -> dict[str, Path]:
+    """``COMPONENT=FMU`` strings (the --replace option) -> {component: path of the FMU}."""
+    out: dict[str, Path] = {}
+    for text in items or ():
+        name, sep, path = text.partition("=")
+        if not sep or not name.strip() or not path.strip():
+            raise SystemStructureError(f"--replace {text!r}: expected component=path/to/model.fmu")
+        fmu = Path(path.strip())
+        if fmu.suffix.lower() != ".fmu":
+            raise SystemStructureError(f"--replace {text}: {fmu} is not an .fmu file")
+        if not fmu.is_file():
+            raise SystemStructureError(f"--replace {text}: {fmu}: no such file")
+        out[name.strip()] = fmu.resolve()
+    return out
+
+
+def replace_components(structure: SystemStructure, replacements: dict[str, Path]) -> None:
+    """Point components at other FMUs; :func:`check` then holds them to the same connectors."""
+    for name, fmu in replacements.items():
+        comp = structure.components.get(name)
+        if comp is None:
+            raise SystemStructureError(f"--replace {name}={fmu}: no component '{name}' "
+                                       f"(components: {', '.join(structure.components)})")
+        comp.source, comp.path = str(fmu), fmu
+
+
+def _safe_member(ref: str) -> bool:
+    parts = Path(ref).parts
+    return bool(parts) and not Path(ref).is_absolute() and ".." not in parts and ":" not in ref
+
+
+def bundle(path: str | os.PathLike, fmu_dirs: list[Path] | None = None,
+           replacements: dict[str, Path] | None = None) -> bytes:
+    """A self-contained .ssp archive (bytes) of a structure, with components replaced.
+
+    The FMUs go to ``resources/<component>.fmu``, parameter sets keep their relative paths (or
+    go to ``parameters/`` when theirs leaves the folder), and the .ssd's sources are rewritten to
+    match. This is what travels to the workers of a campaign: one file, no shared file system.
+    """
+    source = Path(path)
+    with read(source, fmu_dirs) as structure:
+        replace_components(structure, replacements or {})
+        files = _Files(source, fmu_dirs or [])
+        try:
+            data = (files.read("SystemStructure.ssd", str(source)) if files.archive
+                    else source.read_bytes())
+            root = etree.fromstring(data)
+            buf = io.BytesIO()
+            with zipfile.ZipFile(buf, "w") as zf:
+                for c in root.iter(f"{{{NS['ssd']}}}Component"):
+                    ref = f"resources/{c.get('name')}.fmu"
+                    zf.write(structure.components[c.get("name")].path, ref, zipfile.ZIP_STORED)
+                    c.set("source", ref)
+                members: dict[str, str] = {}
+                for b in root.iter(f"{{{NS['ssd']}}}ParameterBinding"):
+                    ref = b.get("source")
+                    if not ref:
+                        continue
+                    if ref not in members:
+                        member = ref if _safe_member(ref) else (
+                            f"parameters/{len(members)}_{Path(ref).name}")
+                        zf.writestr(member, files.read(ref, f"{source}: parameter set"),
+                                    zipfile.ZIP_DEFLATED)
+                        members[ref] = member
+                    b.set("source", members[ref])
+                zf.writestr("SystemStructure.ssd", etree.tostring(
+                    root, xml_declaration=True, encoding="UTF-8"), zipfile.ZIP_DEFLATED)
+        finally:
+            if files.archive:
+                files.archive.close()
+    return buf.getvalue()
 
 
 def _structure(root, label: str, files: _Files) -> SystemStructure:

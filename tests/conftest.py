@@ -34,3 +34,21 @@ def built() -> dict[str, Path]:
 def fresh_tables(**grid) -> RotorTables:
     """Tables for a custom grid (for tests that need other ranges)."""
     return build_tables(RotorParams(), TableGrid(**grid))
+
+
+@pytest.fixture(scope="session")
+def ideal_winch(built, tmp_path_factory) -> Path:
+    """A winch FMU built from modified code: an ideal winch whose reel-out speed equals its
+    reference at the end of every step (tau_w shrunk a billion-fold inside the model)."""
+    import shutil
+
+    tmp = tmp_path_factory.mktemp("ideal_winch")
+    source = tmp / "fmus"
+    shutil.copytree(build.FMU_SOURCE, source, ignore=shutil.ignore_patterns("__pycache__"))
+    model = source / "winch" / "model.py"
+    text = model.read_text()
+    assert "    decay = math.exp(-h / tau)" in text
+    model.write_text(text.replace("    decay = math.exp(-h / tau)",
+                                  "    tau = 1e-9 * tau\n    decay = math.exp(-h / tau)"))
+    spec = next(s for s in build.FMUS if s.name == "winch")
+    return build.build_fmu(spec, tmp / "out", source=source)

@@ -7,6 +7,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from orchestrator.observers import Observer
@@ -64,15 +65,47 @@ def test_bad_input_gets_one_clear_line_and_exit_code_2(built, tmp_path, args, me
     (["paper", "--workers", "0"], "argument --workers: must be above 0, got 0"),
     (["campaign", "--runs", "1", "--fault-after", "80"],
      "--fault-after 80.0: must be in [0, --stop-time 70.0)"),
+    (["campaign", "--runs", "1", "--replace", "winch=nowhere.fmu"],
+     "--replace winch=nowhere.fmu: nowhere.fmu: no such file"),
+    (["paper", "--structure", "nowhere.ssp"], "nowhere.ssp: no such file"),
 ])
 def test_bad_counts_and_times_are_refused_before_any_work(tmp_path, args, message):
-    """Zero or negative steps, runs and workers, and a fault after the end: exit code 2, the
-    option named, nothing written."""
+    """Zero or negative steps, runs and workers, a fault after the end, a missing system or
+    FMU: exit code 2, the option named, nothing written."""
     out = cli(*args, "--out", str(tmp_path / "o"))
     assert out.returncode == 2, out.stderr
     assert message in out.stderr.splitlines()[-1]
     assert "Traceback" not in out.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_replace_runs_the_system_with_another_fmu(built, ideal_winch, tmp_path):
+    """--replace winch=variant.fmu: the variant's code runs in the closed loop (the reel-out
+    speed equals its reference after every step, where the built winch lags it by tau_w)."""
+    speeds = {}
+    for name, replace in (("built", []), ("variant", [f"winch={ideal_winch}"])):
+        r = simulate(stop_time=3.0, replace=replace, plots=False, progress=False,
+                     out_dir=str(tmp_path / name))
+        assert r.summary["status"] == "completed"
+        gap = r.results["winch.speed"] - r.results["controller.reel_speed_ref"]
+        speeds[name] = np.abs(gap[1:])  # from the first step on (both start at rest)
+    assert speeds["variant"].max() < 1e-9
+    assert speeds["built"].max() > 1e-3
+
+
+@pytest.mark.parametrize("item, message", [
+    ("pilot={fmu}", "--replace pilot={fmu}: no component 'pilot'"),
+    ("tether={fmu}", "connector 'tether.aircraft_x': no such variable in {fmu}"),
+])
+def test_a_replacement_that_does_not_fit_is_named(built, ideal_winch, tmp_path, item,
+                                                  message):
+    """A component that does not exist, or an FMU without the component's connectors: one line,
+    exit code 2."""
+    item, message = item.format(fmu=ideal_winch), message.format(fmu=ideal_winch)
+    out = cli("run", "--stop-time", "0.1", "--out", str(tmp_path / "r"), "--replace", item)
+    assert out.returncode == 2, out.stderr
+    lines = [ln for ln in out.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and message in lines[0], out.stderr
 
 
 def test_a_failing_fmu_is_reported_in_one_line_and_summary(built, tmp_path):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import shutil
 import subprocess
 import sys
 
@@ -130,18 +129,13 @@ def test_an_fmu_instantiates_again_and_again_in_one_process(built):
         s.close()
 
 
-def test_variants_of_one_fmu_run_their_own_code_in_one_process(tmp_path, built):
+def test_variants_of_one_fmu_run_their_own_code_in_one_process(tmp_path, built, ideal_winch):
     """Two winch FMUs built from different code, loaded together, each run their own code
     (pythonfmu would share the first one's module if their names matched)."""
-    source = tmp_path / "fmus"
-    shutil.copytree(build.FMU_SOURCE, source, ignore=shutil.ignore_patterns("__pycache__"))
-    model = source / "winch" / "model.py"
-    model.write_text(model.read_text().replace("decay = math.exp(-h / tau)", "decay = 0.0"))
     spec = next(s for s in build.FMUS if s.name == "winch")
-    variant = build.build_fmu(spec, tmp_path / "variant", source=source)
     original = build.build_fmu(spec, tmp_path / "original")
     speeds = {}
-    slaves = [Slave("original", original), Slave("variant", variant)]
+    slaves = [Slave("original", original), Slave("variant", ideal_winch)]
     try:
         for s in slaves:
             s.instantiate()

@@ -153,3 +153,40 @@ def test_the_initial_state_is_the_top_of_the_parameter_sets_circle(built):
     v_body = quat.rotate_inverse(q, tuple(v_rel))
     assert math.degrees(math.atan2(v_body[2], v_body[0])) == pytest.approx(7.0, abs=1e-3)
     assert abs(v_body[1]) < 1e-4
+
+
+def test_a_bundle_is_one_archive_with_the_replaced_fmu_and_every_parameter_set(
+        built, ideal_winch, tmp_path):
+    """bundle() of the source .ssd with the winch replaced: the archive reads back (schema and
+    meaning checks) with the variant's bytes as its winch and the same parameters as the built
+    system; the original .ssd is untouched."""
+    before = (SSP_SOURCE / "SystemStructure.ssd").read_bytes()
+    data = ssp.bundle(SSP_SOURCE / "SystemStructure.ssd", [BUILD_DIR / "fmus"],
+                      {"winch": ideal_winch})
+    assert (SSP_SOURCE / "SystemStructure.ssd").read_bytes() == before
+    path = tmp_path / "bundle.ssp"
+    path.write_bytes(data)
+    with zipfile.ZipFile(path) as zf:
+        names = set(zf.namelist())
+        assert zf.read("resources/winch.fmu") == ideal_winch.read_bytes()
+    assert {f"resources/{c}.fmu" for c in ("aircraft", "tether", "winch", "wind", "controller")
+            } <= names and "parameters/controller.ssv" in names
+    with ssp.read(path) as bundled, ssp.read(built["ssp:SystemStructure"]) as reference:
+        for s in (bundled, reference):  # converts the values to the FMUs' units
+            ssp.check(s, {n: fmpy.read_model_description(str(c.path))
+                          for n, c in s.components.items()})
+        assert {n: {k: p.value for k, p in c.parameters.items()}
+                for n, c in bundled.components.items()} == {
+            n: {k: p.value for k, p in c.parameters.items()}
+            for n, c in reference.components.items()}
+        assert len(bundled.connections) == len(reference.connections)
+
+
+@pytest.mark.parametrize("item, message", [
+    ("winch", "expected component=path/to/model.fmu"),
+    ("winch=ssp/SystemStructure.ssd", "is not an .fmu file"),
+    ("winch=missing.fmu", "missing.fmu: no such file"),
+])
+def test_bad_replacements_are_named(item, message):
+    with pytest.raises(ssp.SystemStructureError, match=re.escape(message)):
+        ssp.parse_replacements([item])
