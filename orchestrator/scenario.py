@@ -146,6 +146,9 @@ class ScenarioRunner:
                 e.value = str(e.value)
         except (TypeError, ValueError):
             raise ScenarioError(f"{where}: value {e.value!r} is not a {v.type}") from None
+        reason = ssp.out_of_range(v, e.value)
+        if reason:
+            raise ScenarioError(f"{where}: {reason}")
         if connected and v.type != "Real":
             raise ScenarioError(f"{where}: only Real connected inputs can be held")
 

@@ -162,22 +162,10 @@ def assemble_parameters(structure: ssp.SystemStructure, slaves: dict[str, Slave]
         where[comp, var] = flag
     for (comp, var), value in ((k, params[k[0]][k[1]]) for k in where):
         v = slaves[comp].variables.get(var) if comp in slaves else None
-        reason = _out_of_range(v, value)
+        reason = ssp.out_of_range(v, value)
         if reason:
             raise UsageError(f"{where[comp, var]}: {reason}")
     return params
-
-
-def _out_of_range(v, value) -> str:
-    """Why a Real or Integer value violates its variable's min/max (model description), or ''."""
-    if v is None or v.type not in ("Real", "Integer") or isinstance(value, bool | str):
-        return ""
-    unit = f" {v.unit}" if getattr(v, "unit", None) and v.unit != "1" else ""
-    if v.min is not None and not float(value) >= float(v.min):
-        return f"{value:g}{unit} is below the minimum of {v.name}, {float(v.min):g}{unit}"
-    if v.max is not None and not float(value) <= float(v.max):
-        return f"{value:g}{unit} is above the maximum of {v.name}, {float(v.max):g}{unit}"
-    return ""
 
 
 def _param(params: dict, comp: str, name: str, slaves: dict[str, Slave], default=None):

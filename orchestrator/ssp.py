@@ -532,6 +532,18 @@ def check(structure: SystemStructure, descriptions: dict) -> None:
     structure.units = units
 
 
+def out_of_range(v, value) -> str:
+    """Why a Real or Integer value violates its variable's min/max (model description), or ''."""
+    if v is None or v.type not in ("Real", "Integer") or isinstance(value, bool | str):
+        return ""
+    unit = f" {v.unit}" if getattr(v, "unit", None) and v.unit != "1" else ""
+    if v.min is not None and not float(value) >= float(v.min):
+        return f"{value:g}{unit} is below the minimum of {v.name}, {float(v.min):g}{unit}"
+    if v.max is not None and not float(value) <= float(v.max):
+        return f"{value:g}{unit} is above the maximum of {v.name}, {float(v.max):g}{unit}"
+    return ""
+
+
 def connection_factor(c: Connection, descriptions: dict, units: dict[str, Unit]) -> tuple[
         float, float]:
     """Overall (factor, offset) of a connection, its transformation and unit conversion."""

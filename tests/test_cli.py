@@ -108,6 +108,20 @@ def test_a_replacement_that_does_not_fit_is_named(built, ideal_winch, tmp_path, 
     assert len(lines) == 1 and message in lines[0], out.stderr
 
 
+def test_a_scenario_event_outside_a_parameters_range_is_refused(built, tmp_path):
+    """Setting the tunable force set point to -5 N at 1 s: refused before the run, naming the
+    file, the event and the bound."""
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('[[event]]\ntime = 1.0\nvariable = "controller.force_ref"\n'
+                        'value = -5.0\n')
+    out = cli("run", "--stop-time", "2", "--out", str(tmp_path / "r"), "--scenario",
+              str(scenario))
+    assert out.returncode == 2, out.stderr
+    line = out.stderr.strip()
+    assert str(scenario) in line and "controller.force_ref" in line, line
+    assert line.endswith("-5 N is below the minimum of force_ref, 0 N"), line
+
+
 def test_a_failing_fmu_is_reported_in_one_line_and_summary(built, tmp_path):
     """An FMU error names the component, the FMI call and the FMU's own message (exit 1), and
     the run folder says status failed."""
