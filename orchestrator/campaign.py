@@ -11,6 +11,7 @@ folder skips the rows it already has. Every row carries the two commands that re
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
 import sys
@@ -181,7 +182,45 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
     bar.close()
     rows = [done[i] for i in sorted(done) if i < runs]
     plot_campaign(rows, out, no_aftc_too)
+    (out / "campaign_summary.json").write_text(
+        json.dumps(summarize_campaign(rows, wind_min, wind_max), indent=2) + "\n")
     return rows
+
+
+def _stats(values: np.ndarray) -> dict | None:
+    v = values[np.isfinite(values)]
+    if not len(v):
+        return None
+    return {"median": round(float(np.median(v)), 4), "p90": round(float(np.percentile(v, 90)), 4),
+            "max": round(float(v.max()), 4)}
+
+
+def summarize_campaign(rows: list[dict], wind_min: float, wind_max: float,
+                       bins: int = 3) -> dict:
+    """Counts and the median / 90th percentile / maximum of the row figures, overall and in
+    ``bins`` equal wind bins (campaign_summary.json)."""
+    ok = [r for r in rows if r.get("status") == "completed"]
+    period = _num(ok, "loop_period_s")
+    out = {"rows": len(rows), "completed": len(ok), "failed": len(rows) - len(ok),
+           "detected": sum(r.get("detected") == "True" for r in ok),
+           "false_alarms": sum(r.get("false_alarm") == "True" for r in rows),
+           "ground_contacts_with_aftc": int(sum(bool(r.get("ground_contact_time_s"))
+                                                for r in ok))}
+    figures = ("detection_delay_s", "avg_distance_m", "max_distance_m", "min_altitude_m",
+               "no_aftc_avg_distance_m", "no_aftc_max_distance_m")
+    for key in figures:
+        out[key] = _stats(_num(ok, key))
+    out["detection_delay_loops"] = _stats(_num(ok, "detection_delay_s") / period)
+    edges = np.linspace(wind_min, wind_max, bins + 1)
+    wind = _num(ok, "wind_mps")
+    out["by_wind"] = []
+    for lo, hi in itertools.pairwise(edges):
+        inside = [r for r, w in zip(ok, wind, strict=True)
+                  if lo <= w < hi or (hi == edges[-1] and w == hi)]
+        out["by_wind"].append({"wind_mps": [round(float(lo), 3), round(float(hi), 3)],
+                               "completed": len(inside),
+                               **{k: _stats(_num(inside, k)) for k in figures[:3]}})
+    return out
 
 
 class _Bar:
@@ -276,11 +315,16 @@ def run_command(args) -> int:
                         args.wind_min, args.wind_max, args.stop_time, args.fault_after,
                         args.no_aftc_too, progress=True, structure=args.structure,
                         replace=tuple(args.replace))
-    ok = [r for r in rows if r.get("status") == "completed"]
-    det = [r for r in ok if r.get("detected") == "True"]
-    fa = [r for r in rows if r.get("false_alarm") == "True"]
-    mx = _num(ok, "max_distance_m")
-    print(f"{len(rows)} rows: {len(ok)} completed, {len(det)} detected, {len(fa)} false alarms;"
-          f" max distance {np.nanmax(mx) if len(mx) else float('nan'):.1f} m "
-          f"(results in {args.out}/campaign.csv)")
-    return 0 if len(ok) == len(rows) else 1
+    summary = summarize_campaign(rows, args.wind_min, args.wind_max)
+
+    def fig(key: str, unit: str) -> str:
+        st = summary[key]
+        if st is None:
+            return "-"
+        return f"median {st['median']:.2f} {unit}, max {st['max']:.2f} {unit}"
+
+    print(f"{summary['rows']} rows: {summary['completed']} completed, {summary['detected']} "
+          f"detected, {summary['false_alarms']} false alarms; detection delay "
+          f"{fig('detection_delay_s', 's')}; max distance {fig('max_distance_m', 'm')}")
+    print(f"results in {args.out}/ (campaign.csv, campaign_summary.json, campaign.png)")
+    return 0 if summary["failed"] == 0 else 1

@@ -110,6 +110,36 @@ def test_campaign_streams_rows_and_resumes(campaign):
         assert r["detected"] == "True" and r["false_alarm"] == "False"
         assert 8.0 <= float(r["wind_mps"]) <= 14.0
     assert (out / "campaign.png").exists()
+    summary = json.loads((out / "campaign_summary.json").read_text())
+    assert (summary["rows"], summary["completed"], summary["detected"],
+            summary["false_alarms"], summary["failed"]) == (3, 3, 3, 0, 0)
+    delays = sorted(float(r["detection_delay_s"]) for r in lines)
+    assert summary["detection_delay_s"]["median"] == pytest.approx(delays[1], abs=1e-4)
+    assert summary["detection_delay_s"]["max"] == pytest.approx(delays[2], abs=1e-4)
+    assert sum(b["completed"] for b in summary["by_wind"]) == 3
+
+
+def test_campaign_summary_statistics_on_known_rows():
+    """Median, 90th percentile and maximum over completed rows only; wind bins split the range
+    and the top edge belongs to the last bin; delays in loops divide by each row's period."""
+    from orchestrator.campaign import summarize_campaign
+
+    rows = [{"status": "completed", "detected": "True", "false_alarm": "False",
+             "wind_mps": str(w), "detection_delay_s": str(d), "loop_period_s": "10",
+             "max_distance_m": str(m), "avg_distance_m": "1", "min_altitude_m": "50",
+             "ground_contact_time_s": ""}
+            for w, d, m in ((8.0, 1.0, 10.0), (10.0, 2.0, 20.0), (12.0, 3.0, 30.0),
+                            (14.0, 4.0, 40.0))]
+    rows.append({"status": "fault run failed: x", "false_alarm": "True", "wind_mps": "9",
+                 "max_distance_m": "999"})
+    s = summarize_campaign(rows, 8.0, 14.0, bins=3)
+    assert (s["rows"], s["completed"], s["failed"], s["detected"], s["false_alarms"]) == (
+        5, 4, 1, 4, 1)
+    assert s["max_distance_m"] == {"median": 25.0, "p90": 37.0, "max": 40.0}
+    assert s["detection_delay_loops"]["max"] == pytest.approx(0.4)
+    assert [b["completed"] for b in s["by_wind"]] == [1, 1, 2]
+    assert s["by_wind"][2]["max_distance_m"]["max"] == 40.0
+    assert s["no_aftc_max_distance_m"] is None
 
 
 def test_a_campaign_row_replays_alone(campaign):
