@@ -196,6 +196,7 @@ def main(argv: list[str] | None = None) -> int:
 def classify(err: Exception) -> tuple[int, str]:
     """Exit code and one-line message of an error."""
     from .master import SimulationError
+    from .parallel import ClusterError
     from .scenario import ScenarioError
     from .simulation import UsageError
     from .ssp import SystemStructureError
@@ -203,7 +204,7 @@ def classify(err: Exception) -> tuple[int, str]:
     text = " ".join(str(err).split()) or type(err).__name__
     if isinstance(err, UsageError | SystemStructureError | ScenarioError | FileNotFoundError):
         return EXIT_USAGE, text
-    if isinstance(err, SimulationError):
+    if isinstance(err, SimulationError | ClusterError):
         return EXIT_FAILED, text
     if isinstance(err, json.JSONDecodeError):
         return EXIT_USAGE, f"invalid JSON: {text}"

@@ -18,6 +18,11 @@ from pathlib import Path
 import numpy as np
 
 _MATERIALIZED: dict[str, str] = {}
+WORKER_TIMEOUT = 120.0  # s a scheduler without workers is given before the study gives up
+
+
+class ClusterError(RuntimeError):
+    """The Dask cluster cannot run the study (no workers, say), stated in one line."""
 
 
 @contextlib.contextmanager
@@ -30,6 +35,15 @@ def dask_client(workers: int = 2, scheduler: str | None = None):
     if scheduler:
         client = Client(scheduler)
         try:
+            if not client.nthreads():
+                print(f"awes-cosim: waiting for workers to connect to {scheduler} ...",
+                      file=sys.stderr)
+                try:
+                    client.wait_for_workers(1, timeout=WORKER_TIMEOUT)
+                except TimeoutError:
+                    raise ClusterError(
+                        f"{scheduler}: no worker connected within {WORKER_TIMEOUT:g} s (start "
+                        f"some with: dask worker {scheduler} --nthreads 1)") from None
             threads = max(client.nthreads().values(), default=1)
             if threads > 1:
                 print(f"awes-cosim: note: the workers of {scheduler} run up to {threads} threads "

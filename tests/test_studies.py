@@ -78,7 +78,7 @@ def dask_cluster_processes(tmp_path):
             [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers", "1",
              "--nthreads", "1", "--no-dashboard"], env=env, cwd=tmp_path,
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        yield address
+        yield address  # the study waits for the worker (parallel.WORKER_TIMEOUT), not for ever
     finally:
         for proc in reversed(procs):
             proc.terminate()
@@ -162,6 +162,29 @@ def test_a_campaign_row_replays_alone(campaign):
                                   load_results(out / "replay_ref" / "results.csv"),
                                   float(row["fault_time_s"]), float(row["loop_period_s"]))
     assert again[1] == pytest.approx(float(row["max_distance_m"]), rel=1e-5)
+
+
+def test_a_scheduler_without_workers_fails_in_one_line(monkeypatch, capsys):
+    """No worker connects within the timeout: ClusterError naming the scheduler and how to start
+    a worker, instead of waiting for ever; the CLI turns it into one line and exit code 1."""
+    import logging
+
+    from dask.distributed import LocalCluster
+
+    from orchestrator import parallel
+    from orchestrator.cli import classify
+
+    monkeypatch.setattr(parallel, "WORKER_TIMEOUT", 1.0)
+    with LocalCluster(n_workers=0, processes=False, dashboard_address=None,
+                      silence_logs=logging.ERROR) as cluster:
+        address = cluster.scheduler_address
+        with pytest.raises(parallel.ClusterError) as err:
+            with parallel.dask_client(scheduler=address):
+                pass
+    assert f"{address}: no worker connected within 1 s" in str(err.value)
+    assert f"dask worker {address} --nthreads 1" in str(err.value)
+    assert classify(err.value) == (1, str(err.value))
+    assert "waiting for workers" in capsys.readouterr().err
 
 
 def test_a_cluster_with_threaded_workers_gets_a_note(capsys):
