@@ -5,7 +5,9 @@ Run i draws, from a generator seeded by (campaign seed, i): a mean wind uniform 
 the rudder then sticks at 0 deg at the first time after ``fault_after`` that the no-fault run
 passes that phase, with AFTC on (and, with ``--no-aftc-too``, off). Each pair is one task, so a
 row is complete when it lands in campaign.csv; an interrupted campaign restarted with the same
-folder skips the rows it already has. Every row carries the two commands that replay it alone.
+folder skips the rows it already has; a task that raised (a lost worker, say) leaves a row with
+status "task failed: ..." and the campaign goes on, and a resumed campaign computes those rows
+again. Every row carries the two commands that replay it alone.
 """
 
 from __future__ import annotations
@@ -104,11 +106,35 @@ def pair_task(archive: bytes, run: int, choice: dict, stop_time: float, fault_af
     return row
 
 
+TASK_FAILED = "task failed"  # status of a row whose Dask task raised (a lost worker, say)
+
+
 def _read_done(path: Path) -> dict[int, dict]:
+    """The rows campaign.csv holds; rows whose task failed are dropped from the file (rewritten
+    atomically) so that a resumed campaign computes them again."""
     if not path.exists():
         return {}
     with path.open() as f:
-        return {int(r["run"]): r for r in csv.DictReader(f) if r.get("run")}
+        rows = {int(r["run"]): r for r in csv.DictReader(f) if r.get("run")}
+    kept = {i: r for i, r in rows.items() if not r.get("status", "").startswith(TASK_FAILED)}
+    if len(kept) < len(rows):
+        tmp = path.with_suffix(".csv.tmp")
+        with tmp.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(kept[i] for i in sorted(kept))
+        tmp.replace(path)
+    return kept
+
+
+def task_row(future, run: int, choice: dict) -> dict:
+    """The row of a finished task; a task that raised gives a row with status 'task failed: ...'
+    (recomputed on resume) instead of ending the campaign."""
+    try:
+        return future.result()
+    except Exception as err:
+        text = " ".join(str(err).split()) or "no message"
+        return {"run": run, **choice, "status": f"{TASK_FAILED}: {type(err).__name__}: {text}"}
 
 
 def _cell(v) -> str:
@@ -167,11 +193,11 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
 
             with dask_client(workers, scheduler) as client:
                 shared = client.scatter(archive, broadcast=True)
-                futures = [client.submit(pair_task, shared, i,
-                                         draw(seed, i, wind_min, wind_max), stop_time,
-                                         fault_after, no_aftc_too, pure=False) for i in todo]
+                choices = {i: draw(seed, i, wind_min, wind_max) for i in todo}
+                futures = {client.submit(pair_task, shared, i, choices[i], stop_time,
+                                         fault_after, no_aftc_too, pure=False): i for i in todo}
                 for fut in as_completed(futures):
-                    row = fut.result()
+                    row = task_row(fut, futures[fut], choices[futures[fut]])
                     if row.get("fault_time_s") is not None:
                         row["replay_reference"], row["replay_fault"] = replay_commands(
                             row, stop_time, str(out), shlex.join(system))

@@ -119,6 +119,35 @@ def test_campaign_streams_rows_and_resumes(campaign):
     assert sum(b["completed"] for b in summary["by_wind"]) == 3
 
 
+def test_a_failed_task_is_a_row_and_is_recomputed_on_resume(tmp_path):
+    """A task that raised gives a 'task failed' row; reading the table back for a resume drops
+    it from campaign.csv (rewritten) and from the finished rows, keeping the others."""
+    from orchestrator.campaign import FIELDS, _read_done, task_row
+
+    class Lost:
+        def result(self):
+            raise RuntimeError("worker tcp://10.0.0.7:4000\n lost")
+
+    class Done:
+        def result(self):
+            return {"run": 0, "status": "completed"}
+
+    choice = {"wind_mps": 9.5, "seed": 3, "fault_phase_deg": 10.0}
+    failed = task_row(Lost(), 1, choice)
+    assert failed["status"] == "task failed: RuntimeError: worker tcp://10.0.0.7:4000 lost"
+    assert failed["run"] == 1 and failed["wind_mps"] == 9.5
+    table = tmp_path / "campaign.csv"
+    with table.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
+        w.writeheader()
+        w.writerows([task_row(Done(), 0, choice), failed,
+                     {"run": 2, "status": "fault run failed: diverged"}])
+    done = _read_done(table)
+    assert sorted(done) == [0, 2]  # a physical failure is a result; a lost task is not
+    with table.open() as f:
+        assert [r["run"] for r in csv.DictReader(f)] == ["0", "2"]
+
+
 def test_campaign_summary_statistics_on_known_rows():
     """Median, 90th percentile and maximum over completed rows only; wind bins split the range
     and the top edge belongs to the last bin; delays in loops divide by each row's period."""
