@@ -195,14 +195,15 @@ def main(argv: list[str] | None = None) -> int:
 
 def classify(err: Exception) -> tuple[int, str]:
     """Exit code and one-line message of an error."""
-    from .master import SimulationError
+    from .master import FmuError, SimulationError
     from .parallel import ClusterError
     from .scenario import ScenarioError
     from .simulation import UsageError
     from .ssp import SystemStructureError
 
     text = " ".join(str(err).split()) or type(err).__name__
-    if isinstance(err, UsageError | SystemStructureError | ScenarioError | FileNotFoundError):
+    if isinstance(err, UsageError | SystemStructureError | ScenarioError | FmuError
+                  | FileNotFoundError):
         return EXIT_USAGE, text
     if isinstance(err, SimulationError | ClusterError):
         return EXIT_FAILED, text

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import fmpy
-
 from . import ssp
 from .build import BUILD_DIR
+from .master import read_description
 
 
 def _fmu_table(md) -> list[str]:
@@ -36,9 +35,9 @@ def inspect_path(path: Path) -> str:
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file")
     if path.suffix.lower() == ".fmu":
-        return "\n".join(_fmu_table(fmpy.read_model_description(str(path))))
+        return "\n".join(_fmu_table(read_description(path)))
     with ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"]) as s:
-        mds = {n: fmpy.read_model_description(str(c.path)) for n, c in s.components.items()}
+        mds = {n: read_description(c.path) for n, c in s.components.items()}
         ssp.check(s, mds)
         out = [f"system '{s.name}' ({path})", f"  master: {s.master or 'defaults'}; "
                f"experiment {s.start_time} s to {s.stop_time} s", "", "components:"]

@@ -135,6 +135,10 @@ class SimulationError(RuntimeError):
     """A failure during the run, stated in one line (component, time, FMU message)."""
 
 
+class FmuError(ValueError):
+    """A file that this master cannot run as an FMU, stated in one line (bad input)."""
+
+
 @dataclass
 class MasterOptions:
     """How to run the system."""
@@ -148,14 +152,25 @@ class MasterOptions:
     init_max_iterations: int = 100
 
 
+def read_description(fmu_path: Path):
+    """fmpy's model description of an FMU; FmuError naming the file if it cannot be read."""
+    try:
+        return fmpy.read_model_description(str(fmu_path), validate=False)
+    except Exception as err:
+        raise FmuError(f"{fmu_path}: not a readable FMU ({type(err).__name__}: "
+                       f"{' '.join(str(err).split())})") from None
+
+
 class Slave:
     """One FMU instance with batched, pre-allocated real input/output buffers."""
 
     def __init__(self, name: str, fmu_path: Path, debug: bool = False):
         self.name = name
-        self.md = fmpy.read_model_description(str(fmu_path), validate=False)
-        if self.md.coSimulation is None:
-            raise SimulationError(f"{fmu_path}: not a co-simulation FMU")
+        self.md = read_description(fmu_path)
+        if self.md.fmiVersion != "2.0" or self.md.coSimulation is None:
+            raise FmuError(f"{fmu_path}: FMI {self.md.fmiVersion} "
+                           f"{'co-simulation' if self.md.coSimulation else 'model exchange'} FMU; "
+                           "this master runs FMI 2.0 co-simulation FMUs")
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.unzipdir = _extract(Path(fmu_path))
         self.messages: list[str] = []

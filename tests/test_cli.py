@@ -122,6 +122,19 @@ def test_a_scenario_event_outside_a_parameters_range_is_refused(built, tmp_path)
     assert line.endswith("-5 N is below the minimum of force_ref, 0 N"), line
 
 
+def test_a_file_that_is_not_an_fmu_is_named(built, tmp_path):
+    """A replacement or an inspected file that is not a zip archive: one line naming it, exit 2,
+    from run and from inspect alike."""
+    bad = tmp_path / "broken.fmu"
+    bad.write_text("not a zip archive")
+    for args in (["run", "--stop-time", "0.1", "--out", str(tmp_path / "r"), "--replace",
+                  f"winch={bad}"], ["inspect", str(bad)]):
+        out = cli(*args)
+        assert out.returncode == 2, out.stderr
+        assert out.stderr.strip() == (f"awes-cosim: error: {bad}: not a readable FMU "
+                                      "(BadZipFile: File is not a zip file)"), out.stderr
+
+
 def test_a_failing_fmu_is_reported_in_one_line_and_summary(built, tmp_path):
     """An FMU error names the component, the FMI call and the FMU's own message (exit 1), and
     the run folder says status failed."""
