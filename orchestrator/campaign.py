@@ -24,6 +24,7 @@ import numpy as np
 
 from .cli import add_replace_option, positive
 from .parallel import dask_client, run_one, system_archive
+from .ssp import parse_replacements
 from .summary import distance_to_reference
 
 FIELDS = ["run", "wind_mps", "seed", "fault_time_s", "fault_phase_deg", "fault_position",
@@ -165,8 +166,7 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
         raise UsageError(f"--fault-after {fault_after}: must be in [0, --stop-time {stop_time})")
     archive = system_archive(structure, replace)  # checks the system before any output
     system = [str(Path(structure).resolve())] if structure else []
-    system += [f"--replace={r.partition('=')[0]}={Path(r.partition('=')[2]).resolve()}"
-               for r in replace]
+    system += [f"--replace={name}={fmu}" for name, fmu in parse_replacements(replace).items()]
     out.mkdir(parents=True, exist_ok=True)
     table = out / "campaign.csv"
     settings = {"seed": seed, "wind_min": wind_min, "wind_max": wind_max,
@@ -337,11 +337,11 @@ def add_parser(sub) -> None:
 
 def run_command(args) -> int:
     """Handler of `awes-cosim campaign`."""
-    rows = run_campaign(Path(args.out), args.runs, args.workers, args.scheduler, args.seed,
-                        args.wind_min, args.wind_max, args.stop_time, args.fault_after,
-                        args.no_aftc_too, progress=True, structure=args.structure,
-                        replace=tuple(args.replace))
-    summary = summarize_campaign(rows, args.wind_min, args.wind_max)
+    run_campaign(Path(args.out), args.runs, args.workers, args.scheduler, args.seed,
+                 args.wind_min, args.wind_max, args.stop_time, args.fault_after,
+                 args.no_aftc_too, progress=True, structure=args.structure,
+                 replace=tuple(args.replace))
+    summary = json.loads((Path(args.out) / "campaign_summary.json").read_text())  # as written
 
     def fig(key: str, unit: str) -> str:
         st = summary[key]

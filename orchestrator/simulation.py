@@ -200,13 +200,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
     if opt.fault not in ("rudder-stuck", "none"):
         raise UsageError(f"--fault {opt.fault}: expected rudder-stuck or none")
     path = resolve_structure(opt)
-    replacements = ssp.parse_replacements(opt.replace)
-    structure = ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"])
-    try:
-        ssp.replace_components(structure, replacements)
-    except ssp.SystemStructureError:
-        structure.close()
-        raise
+    structure = ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"],
+                         replacements=ssp.parse_replacements(opt.replace))
     slaves: dict[str, Slave] = {}
     master = None
     if not opt.keep_files:

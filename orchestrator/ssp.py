@@ -228,10 +228,13 @@ class _Files:
                                    "run `awes-cosim build`)")
 
 
-def read(path: str | os.PathLike, fmu_dirs: list[Path] | None = None) -> SystemStructure:
+def read(path: str | os.PathLike, fmu_dirs: list[Path] | None = None,
+         replacements: dict[str, Path] | None = None) -> SystemStructure:
     """Read and schema-validate an .ssp archive or an .ssd file.
 
-    FMUs of an .ssd are looked up relative to it, then by file name in ``fmu_dirs``.
+    FMUs of an .ssd are looked up relative to it, then by file name in ``fmu_dirs``; a component
+    named in ``replacements`` runs that FMU instead (:func:`check` then holds it to the
+    component's connectors and parameters).
     """
     source = Path(path)
     if not source.exists():
@@ -247,7 +250,7 @@ def read(path: str | os.PathLike, fmu_dirs: list[Path] | None = None) -> SystemS
         else:
             label, data = str(source), source.read_bytes()
         root = _parse(data, label, "SystemStructureDescription.xsd")
-        structure = _structure(root, label, files)
+        structure = _structure(root, label, files, replacements or {})
         structure.workdir = files.workdir
         return structure
     except BaseException:
@@ -275,16 +278,6 @@ def parse_replacements(items: list[str] | tuple[str, ...] | None) -> dict[str, P
     return out
 
 
-def replace_components(structure: SystemStructure, replacements: dict[str, Path]) -> None:
-    """Point components at other FMUs; :func:`check` then holds them to the same connectors."""
-    for name, fmu in replacements.items():
-        comp = structure.components.get(name)
-        if comp is None:
-            raise SystemStructureError(f"--replace {name}={fmu}: no component '{name}' "
-                                       f"(components: {', '.join(structure.components)})")
-        comp.source, comp.path = str(fmu), fmu
-
-
 def _safe_member(ref: str) -> bool:
     parts = Path(ref).parts
     return bool(parts) and not Path(ref).is_absolute() and ".." not in parts and ":" not in ref
@@ -299,8 +292,7 @@ def bundle(path: str | os.PathLike, fmu_dirs: list[Path] | None = None,
     match. This is what travels to the workers of a campaign: one file, no shared file system.
     """
     source = Path(path)
-    with read(source, fmu_dirs) as structure:
-        replace_components(structure, replacements or {})
+    with read(source, fmu_dirs, replacements) as structure:
         files = _Files(source, fmu_dirs or [])
         try:
             data = (files.read("SystemStructure.ssd", str(source)) if files.archive
@@ -332,7 +324,7 @@ def bundle(path: str | os.PathLike, fmu_dirs: list[Path] | None = None,
     return buf.getvalue()
 
 
-def _structure(root, label: str, files: _Files) -> SystemStructure:
+def _structure(root, label: str, files: _Files, replacements: dict[str, Path]) -> SystemStructure:
     units = {u.get("name"): unit_from_element(u) for u in root.findall("ssd:Units/ssc:Unit", NS)}
     system = root.find("ssd:System", NS)
     if system.find("ssd:Elements/ssd:System", NS) is not None:
@@ -347,7 +339,11 @@ def _structure(root, label: str, files: _Files) -> SystemStructure:
             raise SystemStructureError(f"{label}:{c.sourceline}: component '{name}': type "
                                        f"'{ctype}' is not supported (FMUs only)")
         ctx = f"{label}:{c.sourceline}: component '{name}'"
-        comp = Component(name, c.get("source"), files.fmu(c.get("source"), ctx), c.sourceline)
+        if name in replacements:
+            fmu = replacements[name]
+            comp = Component(name, str(fmu), fmu, c.sourceline)
+        else:
+            comp = Component(name, c.get("source"), files.fmu(c.get("source"), ctx), c.sourceline)
         for k in c.findall("ssd:Connectors/ssd:Connector", NS):
             typed = next((k.find(f"ssc:{t}", NS) for t in TYPES
                           if k.find(f"ssc:{t}", NS) is not None), None)
@@ -358,6 +354,10 @@ def _structure(root, label: str, files: _Files) -> SystemStructure:
         for p in _bindings(c, label, files, units):
             comp.parameters[p.name] = p
         components[name] = comp
+    for name, fmu in replacements.items():
+        if name not in components:
+            raise SystemStructureError(f"--replace {name}={fmu}: no component '{name}' in "
+                                       f"{label} (components: {', '.join(components)})")
     for p in _bindings(system, label, files, units):
         comp_name, _, var = p.name.partition(".")
         if comp_name not in components or not var:
