@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import add_replace_option, positive
+from .cli import add_replace_option, add_set_option, positive
 from .parallel import dask_client, run_one, system_archive
 from .ssp import parse_replacements
 from .summary import distance_to_reference
@@ -71,11 +71,17 @@ def replay_commands(row: dict, stop_time: float, out: str, system: str = ""
             f"--reference {ref} --out {out}/replay_{row['run']}_fault")
 
 
+OWNED = {"wind.mean_speed": "drawn in --wind-min..--wind-max", "wind.seed": "drawn from --seed",
+         "controller.aftc_enabled": "on, and off too with --no-aftc-too",
+         "aircraft.rudder_stuck": "the fault it injects",
+         "aircraft.rudder_stuck_angle": "the fault it injects"}  # what every row sets itself
+
+
 def pair_task(archive: bytes, run: int, choice: dict, stop_time: float, fault_after: float,
-              no_aftc_too: bool) -> dict:
+              no_aftc_too: bool, overrides: tuple[str, ...] = ()) -> dict:
     """Worker task: the no-fault run, then the fault run(s) of one campaign row."""
     common = {"wind": choice["wind_mps"], "seed": choice["seed"], "stop_time": stop_time,
-              "plots": False, "keep_files": False}
+              "plots": False, "keep_files": False, "overrides": list(overrides)}
     row = {"run": run, **choice}
     ref = run_one(archive, {**common, "fault": "none"}, COLUMNS)
     rs = ref["summary"]
@@ -149,14 +155,15 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                  seed: int = 2026, wind_min: float = 8.0, wind_max: float = 14.0,
                  stop_time: float = 70.0, fault_after: float = 30.0,
                  no_aftc_too: bool = False, progress: bool = True, structure: str | None = None,
-                 replace: tuple[str, ...] = ()) -> list[dict]:
+                 replace: tuple[str, ...] = (), overrides: tuple[str, ...] = ()) -> list[dict]:
     """Run (or resume) a campaign; rows stream into ``out/campaign.csv``. Returns all rows.
 
-    ``structure`` and ``replace`` run it on another system than the built reference one.
+    ``structure`` and ``replace`` run it on another system than the built reference one;
+    ``overrides`` (--set COMPONENT.PARAMETER=VALUE) apply to every run.
     """
     import shlex
 
-    from .simulation import UsageError
+    from .simulation import UsageError, refuse_owned
 
     if runs < 1:
         raise UsageError(f"--runs {runs}: must be at least 1")
@@ -164,17 +171,22 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
         raise UsageError(f"--wind-min {wind_min} --wind-max {wind_max}: need 0 < min <= max")
     if not 0 <= fault_after < stop_time:
         raise UsageError(f"--fault-after {fault_after}: must be in [0, --stop-time {stop_time})")
-    archive = system_archive(structure, replace)  # checks the system before any output
+    overrides = tuple(overrides)
+    refuse_owned(overrides, OWNED)
+    # the system, and every value a row can set, checked before any output
+    archive = system_archive(structure, replace, tuple(
+        {"overrides": list(overrides), "wind": w, "fault": "rudder-stuck", "aftc": aftc}
+        for w in (wind_min, wind_max) for aftc in (True, False)))
     system = [str(Path(structure).resolve())] if structure else []
     system += [f"--replace={name}={fmu}" for name, fmu in parse_replacements(replace).items()]
     out.mkdir(parents=True, exist_ok=True)
     table = out / "campaign.csv"
     settings = {"seed": seed, "wind_min": wind_min, "wind_max": wind_max,
                 "stop_time": stop_time, "fault_after": fault_after, "no_aftc_too": no_aftc_too,
-                "system": system}
+                "system": system, "overrides": list(overrides)}
     settings_file = out / "campaign.json"
     if settings_file.exists() and table.exists():
-        before = {"system": [], **json.loads(settings_file.read_text())}
+        before = {"system": [], "overrides": [], **json.loads(settings_file.read_text())}
         if before != settings:
             raise UsageError(f"{out}: holds a campaign with other settings {before}; use "
                              "another --out")
@@ -195,12 +207,14 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                 shared = client.scatter(archive, broadcast=True)
                 choices = {i: draw(seed, i, wind_min, wind_max) for i in todo}
                 futures = {client.submit(pair_task, shared, i, choices[i], stop_time,
-                                         fault_after, no_aftc_too, pure=False): i for i in todo}
+                                         fault_after, no_aftc_too, overrides, pure=False): i
+                           for i in todo}
                 for fut in as_completed(futures):
                     row = task_row(fut, futures[fut], choices[futures[fut]])
                     if row.get("fault_time_s") is not None:
                         row["replay_reference"], row["replay_fault"] = replay_commands(
-                            row, stop_time, str(out), shlex.join(system))
+                            row, stop_time, str(out),
+                            shlex.join(system + [f"--set={o}" for o in overrides]))
                     writer.writerow({k: _cell(row.get(k)) for k in FIELDS})
                     f.flush()
                     done[row["run"]] = {k: _cell(row.get(k)) for k in FIELDS}
@@ -330,6 +344,7 @@ def add_parser(sub) -> None:
                    help="earliest fault time (default 30 s, after the start-up transient)")
     p.add_argument("--no-aftc-too", action="store_true",
                    help="also run every fault without AFTC")
+    add_set_option(p, "every run of the campaign")
     p.add_argument("--structure", metavar="SSP_OR_SSD",
                    help="system to run (default: the built reference system)")
     add_replace_option(p)
@@ -340,7 +355,7 @@ def run_command(args) -> int:
     run_campaign(Path(args.out), args.runs, args.workers, args.scheduler, args.seed,
                  args.wind_min, args.wind_max, args.stop_time, args.fault_after,
                  args.no_aftc_too, progress=True, structure=args.structure,
-                 replace=tuple(args.replace))
+                 replace=tuple(args.replace), overrides=tuple(args.overrides))
     summary = json.loads((Path(args.out) / "campaign_summary.json").read_text())  # as written
 
     def fig(key: str, unit: str) -> str:

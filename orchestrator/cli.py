@@ -33,6 +33,14 @@ def add_replace_option(p: argparse.ArgumentParser) -> None:
                         "have the component's connectors and bound parameters")
 
 
+def add_set_option(p: argparse.ArgumentParser, scope: str = "the run") -> None:
+    """--set COMPONENT.PARAMETER=VALUE (repeatable), shared by run, paper and campaign."""
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="COMPONENT.PARAMETER=VALUE",
+                   help=f"parameter value for {scope} (repeatable); Real values may carry a "
+                        "unit, e.g. controller.elevator_trim=-4deg")
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("structure", nargs="?", metavar="SSP_OR_SSD",
                    help="system structure to run (default: the built reference system)")
@@ -59,10 +67,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="angle the rudder sticks at (default %(default)s deg)")
     p.add_argument("--no-aftc", action="store_true",
                    help="switch the rotor recovery off (detection still runs)")
-    p.add_argument("--set", dest="overrides", action="append", default=[],
-                   metavar="COMPONENT.PARAMETER=VALUE",
-                   help="override a parameter (repeatable); Real values may carry a unit, "
-                        "e.g. controller.elevator_trim=-4deg")
+    add_set_option(p)
     add_replace_option(p)
     p.add_argument("--scenario", metavar="FILE", help="TOML or JSON file of timed events")
     p.add_argument("--reference", metavar="DIR",

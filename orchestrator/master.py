@@ -161,16 +161,23 @@ def read_description(fmu_path: Path):
                        f"{' '.join(str(err).split())})") from None
 
 
+def read_cosimulation_description(fmu_path: Path):
+    """The model description of an FMI 2.0 co-simulation FMU; FmuError naming the file if the
+    file is anything else."""
+    md = read_description(fmu_path)
+    if md.fmiVersion != "2.0" or md.coSimulation is None:
+        raise FmuError(f"{fmu_path}: FMI {md.fmiVersion} "
+                       f"{'co-simulation' if md.coSimulation else 'model exchange'} FMU; "
+                       "this master runs FMI 2.0 co-simulation FMUs")
+    return md
+
+
 class Slave:
     """One FMU instance with batched, pre-allocated real input/output buffers."""
 
     def __init__(self, name: str, fmu_path: Path, debug: bool = False):
         self.name = name
-        self.md = read_description(fmu_path)
-        if self.md.fmiVersion != "2.0" or self.md.coSimulation is None:
-            raise FmuError(f"{fmu_path}: FMI {self.md.fmiVersion} "
-                           f"{'co-simulation' if self.md.coSimulation else 'model exchange'} FMU; "
-                           "this master runs FMI 2.0 co-simulation FMUs")
+        self.md = read_cosimulation_description(fmu_path)
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.unzipdir = _extract(Path(fmu_path))
         self.messages: list[str] = []

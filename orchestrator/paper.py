@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import add_replace_option, positive
+from .cli import add_replace_option, add_set_option, positive
 from .parallel import TRAJECTORY, dask_client, run_one, system_archive
 from .summary import distance_to_reference
 
@@ -64,6 +64,11 @@ VARIANTS = (
     Variant("literal_rotation", "frame B rotated by theta_h + pi as printed",
             ("controller.literal_rotation=true",), fault_runs=False),
 )
+
+
+OWNED = {"wind.mean_speed": "use --wind", "wind.seed": "use --seed",
+         "controller.aftc_enabled": "it runs both", "aircraft.rudder_stuck": "the fault it injects",
+         "aircraft.rudder_stuck_angle": "the fault it injects"}  # what the study sets itself
 
 
 def fault_points(ref: dict, near: float = 35.0, earliest: float = 25.0) -> dict[str, float]:
@@ -121,7 +126,14 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
     Every variant is a study of its own: its own no-failure run, fault points and distances, so
     a variant that changes the nominal flight (or raises a false alarm) is judged on its own path.
     """
-    archive = system_archive(structure, replace)  # checks the system before any output
+    from .simulation import refuse_owned
+
+    refuse_owned(overrides, OWNED)
+    # the system and the study's option sets, checked before any output
+    archive = system_archive(structure, replace, tuple(
+        {"overrides": [*overrides, *changes], "wind": wind, "seed": seed, "aftc": aftc}
+        for changes in ((), *(v.overrides for v in VARIANTS if variants))
+        for aftc in (True, False)))
     out.mkdir(parents=True, exist_ok=True)
     base = {"wind": wind, "seed": seed, "stop_time": 70.0, "plots": keep_runs,
             "keep_files": keep_runs}
@@ -259,9 +271,7 @@ def add_parser(sub) -> None:
     p.add_argument("--keep-runs", action="store_true",
                    help="keep every run's results.csv, summary.json and plots under runs/ "
                         "(about 12 MB per run)")
-    p.add_argument("--set", dest="overrides", action="append", default=[],
-                   metavar="COMPONENT.PARAMETER=VALUE",
-                   help="parameter override for every run of the study (repeatable)")
+    add_set_option(p, "every run of the study")
     p.add_argument("--structure", metavar="SSP_OR_SSD",
                    help="system to run (default: the built reference system)")
     add_replace_option(p)

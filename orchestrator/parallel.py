@@ -8,9 +8,11 @@ file, so workers need awes-cosim installed but no shared file system.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import hashlib
 import os
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -63,24 +65,42 @@ def dask_client(workers: int = 2, scheduler: str | None = None):
         cluster.close()
 
 
-def system_archive(structure: str | None = None, replace: list[str] | tuple[str, ...] = ()
-                   ) -> bytes:
+def system_archive(structure: str | None = None, replace: list[str] | tuple[str, ...] = (),
+                   checks: tuple[dict, ...] = ()) -> bytes:
     """What the workers run: the built reference system or ``structure`` (.ssp or .ssd), with
-    ``COMPONENT=FMU`` replacements, as one self-contained .ssp archive."""
+    ``COMPONENT=FMU`` replacements, as one self-contained .ssp archive.
+
+    The archive is checked as a run checks its system before loading an FMU, once for each of
+    ``checks`` (RunOptions fields: the study's option sets), so a replacement that does not fit
+    or a bad --set is one line before any worker starts, not a failure in every task.
+    """
     from . import ssp
     from .build import BUILD_DIR
-    from .simulation import RunOptions, resolve_structure
+    from .simulation import RunOptions, check_options, resolve_structure
 
     path = resolve_structure(RunOptions(structure=structure))
+    check_options(path, [RunOptions(**f) for f in checks or ({},)], tuple(replace))
     return ssp.bundle(path, [BUILD_DIR / "fmus"], ssp.parse_replacements(replace))
 
 
+def _folder() -> Path:
+    return Path(tempfile.gettempdir()) / f"awes_cosim_{os.getpid()}"
+
+
+@atexit.register
+def _remove_materialized() -> None:
+    """Every worker process holds a copy of each system it ran (tens of MB): gone at exit."""
+    if _MATERIALIZED:
+        shutil.rmtree(_folder(), ignore_errors=True)
+
+
 def materialize(archive: bytes) -> str:
-    """Write an .ssp archive received as bytes to this process's temp folder (once)."""
+    """Write an .ssp archive received as bytes to this process's temp folder (once; removed
+    when the process exits)."""
     key = hashlib.sha256(archive).hexdigest()[:16]
     path = _MATERIALIZED.get(key)
     if path is None or not os.path.exists(path):
-        folder = Path(tempfile.gettempdir()) / f"awes_cosim_{os.getpid()}"
+        folder = _folder()
         folder.mkdir(exist_ok=True)
         path = str(folder / f"system_{key}.ssp")
         tmp = path + ".tmp"

@@ -21,7 +21,7 @@ import numpy as np
 from . import scenario as scen
 from . import ssp
 from .build import BUILD_DIR, SSP_SOURCE, build_all
-from .master import Master, MasterOptions, SimulationError, Slave
+from .master import Master, MasterOptions, SimulationError, Slave, read_cosimulation_description
 from .observers import CsvWriter, Observer, Progress, Recorder
 from .summary import distance_to_reference, summarize
 
@@ -103,6 +103,16 @@ def parse_override(text: str) -> tuple[str, str, str]:
     return comp, var, value.strip()
 
 
+def refuse_owned(overrides: list[str] | tuple[str, ...], owned: dict[str, str]) -> None:
+    """UsageError for an override of a variable a study sets itself (``owned``: variable ->
+    how the study sets it), so that its tables say what was run."""
+    for text in overrides:
+        comp, var, _ = parse_override(text)
+        if f"{comp}.{var}" in owned:
+            raise UsageError(f"--set {text}: the study sets {comp}.{var} itself "
+                             f"({owned[f'{comp}.{var}']})")
+
+
 def _typed(text: str, v, units: dict, where: str):
     """Parse an override value for variable v; Real values may carry a unit suffix."""
     try:
@@ -127,9 +137,10 @@ def _typed(text: str, v, units: dict, where: str):
         raise UsageError(f"{where}: '{text}' is not a valid {v.type}") from None
 
 
-def assemble_parameters(structure: ssp.SystemStructure, slaves: dict[str, Slave],
+def assemble_parameters(structure: ssp.SystemStructure, variables: dict[str, dict],
                         opt: RunOptions) -> dict[str, dict[str, object]]:
-    """Bound parameters, then convenience options, then --set overrides."""
+    """Bound parameters, then convenience options, then --set overrides, each checked against
+    ``variables`` (component -> variable name -> fmpy ScalarVariable) and its declared range."""
     params = {n: {k: p.value for k, p in c.parameters.items()}
               for n, c in structure.components.items()}
     where = {(n, k): f"{p.origin}: {n}.{k}" for n, c in structure.components.items()
@@ -144,16 +155,17 @@ def assemble_parameters(structure: ssp.SystemStructure, slaves: dict[str, Slave]
     if opt.aftc is not None:
         convenience.append(("controller", "aftc_enabled", bool(opt.aftc), "--no-aftc"))
     for comp, var, value, flag in convenience:
-        if comp not in slaves or var not in slaves[comp].variables:
+        if comp not in variables or var not in variables[comp]:
             raise UsageError(f"{flag}: the system has no {comp}.{var}")
         params[comp][var] = value
         where[comp, var] = f"{flag} {value}"
     for text in opt.overrides:
         comp, var, value = parse_override(text)
         flag = f"--set {text}"
-        if comp not in slaves:
-            raise UsageError(f"{flag}: no component '{comp}' (components: {', '.join(slaves)})")
-        v = slaves[comp].variables.get(var)
+        if comp not in variables:
+            raise UsageError(f"{flag}: no component '{comp}' "
+                             f"(components: {', '.join(variables)})")
+        v = variables[comp].get(var)
         if v is None:
             raise UsageError(f"{flag}: {comp} has no variable '{var}'")
         if v.causality != "parameter" and v.causality != "input":
@@ -161,11 +173,27 @@ def assemble_parameters(structure: ssp.SystemStructure, slaves: dict[str, Slave]
         params[comp][var] = _typed(value, v, structure.units, flag)
         where[comp, var] = flag
     for (comp, var), value in ((k, params[k[0]][k[1]]) for k in where):
-        v = slaves[comp].variables.get(var) if comp in slaves else None
+        v = variables[comp].get(var) if comp in variables else None
         reason = ssp.out_of_range(v, value)
         if reason:
             raise UsageError(f"{where[comp, var]}: {reason}")
     return params
+
+
+def check_options(path: Path, options: list[RunOptions], replace: tuple[str, ...] = ()
+                  ) -> None:
+    """What :func:`simulate` checks before it loads an FMU, from the model descriptions alone:
+    the structure against its FMUs (``ssp.check``) and, for each of ``options``, every parameter
+    value, binding and option (``assemble_parameters``). Raises the same one-line errors; a
+    study calls it before it starts its workers."""
+    with ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"],
+                  replacements=ssp.parse_replacements(replace)) as structure:
+        descriptions = {n: read_cosimulation_description(c.path)
+                        for n, c in structure.components.items()}
+        ssp.check(structure, descriptions)
+        variables = {n: {v.name: v for v in md.modelVariables} for n, md in descriptions.items()}
+        for opt in options:
+            assemble_parameters(structure, variables, opt)
 
 
 def _param(params: dict, comp: str, name: str, slaves: dict[str, Slave], default=None):
@@ -219,7 +247,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         for name, comp in structure.components.items():
             slaves[name] = Slave(name, comp.path, debug=opt.debug)
         ssp.check(structure, {n: s.md for n, s in slaves.items()})
-        params = assemble_parameters(structure, slaves, opt)
+        params = assemble_parameters(structure, {n: s.variables for n, s in slaves.items()},
+                                     opt)
         m = structure.master
         mopt = MasterOptions(
             step=opt.step or float(m.get("stepSize", 0.01)),

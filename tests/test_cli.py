@@ -68,10 +68,20 @@ def test_bad_input_gets_one_clear_line_and_exit_code_2(built, tmp_path, args, me
     (["campaign", "--runs", "1", "--replace", "winch=nowhere.fmu"],
      "--replace winch=nowhere.fmu: nowhere.fmu: no such file"),
     (["paper", "--structure", "nowhere.ssp"], "nowhere.ssp: no such file"),
+    (["paper", "--set", "controller.nonexistent=1"],
+     "--set controller.nonexistent=1: controller has no variable 'nonexistent'"),
+    (["paper", "--set", "wind.seed=3"], "--set wind.seed=3: the study sets wind.seed itself"),
+    (["campaign", "--runs", "1", "--set", "tether.n_nodes=0"],
+     "--set tether.n_nodes=0: 0 is below the minimum of n_nodes, 1"),
+    (["campaign", "--runs", "1", "--set", "wind.mean_speed=9"],
+     "the study sets wind.mean_speed itself (drawn in --wind-min..--wind-max)"),
+    (["campaign", "--runs", "1", "--wind-min", "0"],
+     "--wind-min 0.0 --wind-max 14.0: need 0 < min <= max"),
 ])
-def test_bad_counts_and_times_are_refused_before_any_work(tmp_path, args, message):
+def test_bad_counts_and_times_are_refused_before_any_work(built, tmp_path, args, message):
     """Zero or negative steps, runs and workers, a fault after the end, a missing system or
-    FMU: exit code 2, the option named, nothing written."""
+    FMU, a parameter value a study's runs would refuse: exit code 2, the option named, nothing
+    written, no worker started."""
     out = cli(*args, "--out", str(tmp_path / "o"))
     assert out.returncode == 2, out.stderr
     assert message in out.stderr.splitlines()[-1]
@@ -97,15 +107,18 @@ def test_replace_runs_the_system_with_another_fmu(built, ideal_winch, tmp_path):
     ("pilot={fmu}", "--replace pilot={fmu}: no component 'pilot'"),
     ("tether={fmu}", "connector 'tether.aircraft_x': no such variable in {fmu}"),
 ])
+@pytest.mark.parametrize("command", [["run", "--stop-time", "0.1"], ["paper"],
+                                     ["campaign", "--runs", "1"]])
 def test_a_replacement_that_does_not_fit_is_named(built, ideal_winch, tmp_path, item,
-                                                  message):
+                                                  message, command):
     """A component that does not exist, or an FMU without the component's connectors: one line,
-    exit code 2."""
+    exit code 2, from a run and, before any worker starts, from the studies."""
     item, message = item.format(fmu=ideal_winch), message.format(fmu=ideal_winch)
-    out = cli("run", "--stop-time", "0.1", "--out", str(tmp_path / "r"), "--replace", item)
+    out = cli(*command, "--out", str(tmp_path / "r"), "--replace", item)
     assert out.returncode == 2, out.stderr
     lines = [ln for ln in out.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and message in lines[0], out.stderr
+    assert command[0] == "run" or not (tmp_path / "r").exists()
 
 
 def test_a_scenario_event_outside_a_parameters_range_is_refused(built, tmp_path):

@@ -13,7 +13,6 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator import simulate
 from orchestrator.campaign import draw, run_campaign
 from orchestrator.paper import reproduce
 from orchestrator.results import load_results
@@ -64,7 +63,9 @@ def test_paper_faults_are_detected_and_aftc_keeps_the_path(paper):
 def dask_cluster_processes(tmp_path):
     """A Dask cluster as a user starts one: `dask scheduler` and a `dask worker`, as processes."""
     file = tmp_path / "scheduler.json"
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1]),
+           "TMPDIR": str(tmp_path / "tmp")}
+    (tmp_path / "tmp").mkdir(exist_ok=True)
     procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
                                "--scheduler-file", str(file), "--port", "0",
                                "--dashboard-address", ":0"], env=env,
@@ -87,19 +88,22 @@ def dask_cluster_processes(tmp_path):
 
 @pytest.fixture(scope="module")
 def campaign(built, tmp_path_factory):
-    """Two rows on a LocalCluster, then resumed to three on a scheduler given by address."""
+    """Two rows on a LocalCluster, then resumed to three on a scheduler given by address; every
+    run with half the paper's wind perturbation (--set)."""
     out = tmp_path_factory.mktemp("campaign")
-    kw = {"workers": 2, "seed": 7, "stop_time": 50.0, "fault_after": 20.0, "progress": False}
+    kw = {"workers": 2, "seed": 7, "stop_time": 50.0, "fault_after": 20.0, "progress": False,
+          "overrides": ("wind.turbulence=0.05",)}
     first = run_campaign(out, 2, **kw)
-    with dask_cluster_processes(tmp_path_factory.mktemp("cluster")) as address:
+    cluster = tmp_path_factory.mktemp("cluster")
+    with dask_cluster_processes(cluster) as address:
         more = run_campaign(out, 3, **{**kw, "scheduler": address})
-    return out, first, more, kw
+    return out, first, more, kw, sorted(os.listdir(cluster / "tmp"))
 
 
 def test_campaign_streams_rows_and_resumes(campaign):
     """Two rows, then a third: the resumed campaign (on a `dask scheduler` / `dask worker`
     cluster reached by its address, the --scheduler path) computes only the missing row."""
-    out, first, more, _ = campaign
+    out, first, more, *_ = campaign
     assert [r["run"] for r in first] == ["0", "1"]
     assert [r["run"] for r in more] == ["0", "1", "2"]
     with (out / "campaign.csv").open() as f:
@@ -172,25 +176,39 @@ def test_campaign_summary_statistics_on_known_rows():
 
 
 def test_a_campaign_row_replays_alone(campaign):
-    """Run 0 rerun with the recorded wind, seed and fault time gives the same numbers."""
-    out, first, _, kw = campaign
+    """Run 0's two recorded `awes-cosim run` commands (carrying the campaign's --set) give the
+    same detection delay and distances."""
+    import shlex
+
+    from orchestrator.cli import main
+
+    out, first, _, kw, _ = campaign
     row = first[0]
     assert draw(kw["seed"], 0, 8.0, 14.0)["seed"] == int(row["seed"])
-    common = {"wind": float(row["wind_mps"]), "seed": int(row["seed"]),
-              "stop_time": kw["stop_time"], "plots": False, "progress": False}
-    simulate(fault="none", out_dir=str(out / "replay_ref"), **common)
-    fault = simulate(fault_time=float(row["fault_time_s"]), reference=str(out / "replay_ref"),
-                     out_dir=str(out / "replay_fault"), **common)
-    assert fault.summary["detection_delay_s"] == pytest.approx(float(row["detection_delay_s"]),
-                                                               rel=1e-5)
-    assert fault.summary["avg_distance_to_reference_m"] == pytest.approx(
-        float(row["avg_distance_m"]), rel=1e-5)
-    assert fault.summary["max_distance_to_reference_m"] == pytest.approx(
-        float(row["max_distance_m"]), rel=1e-5)
-    again = distance_to_reference(load_results(out / "replay_fault" / "results.csv"),
-                                  load_results(out / "replay_ref" / "results.csv"),
+    for command in (row["replay_reference"], row["replay_fault"]):
+        argv = shlex.split(command)
+        assert argv[:2] == ["awes-cosim", "run"] and "--set=wind.turbulence=0.05" in argv
+        assert main([*argv[1:], "--quiet"]) == 0
+    ref, fault = (json.loads((out / f"replay_0_{k}" / "summary.json").read_text())
+                  for k in ("no_fault", "fault"))
+    assert ref["turbulence"] == fault["turbulence"] == 0.05
+    assert fault["detection_delay_s"] == pytest.approx(float(row["detection_delay_s"]), rel=1e-5)
+    assert fault["avg_distance_to_reference_m"] == pytest.approx(float(row["avg_distance_m"]),
+                                                                 rel=1e-5)
+    assert fault["max_distance_to_reference_m"] == pytest.approx(float(row["max_distance_m"]),
+                                                                 rel=1e-5)
+    again = distance_to_reference(load_results(out / "replay_0_fault" / "results.csv"),
+                                  load_results(out / "replay_0_no_fault" / "results.csv"),
                                   float(row["fault_time_s"]), float(row["loop_period_s"]))
     assert again[1] == pytest.approx(float(row["max_distance_m"]), rel=1e-5)
+
+
+def test_cluster_workers_leave_no_files_behind(campaign):
+    """The `dask worker` process ran with its own temporary folder: after it stops, the copies
+    of the system and the extracted FMUs it held are gone (only Dask's scratch space is left)."""
+    leftovers = campaign[-1]
+    assert "dask-scratch-space" in leftovers  # the worker did use this folder
+    assert [n for n in leftovers if n != "dask-scratch-space"] == []
 
 
 def test_a_scheduler_without_workers_fails_in_one_line(monkeypatch, capsys):
