@@ -312,6 +312,29 @@ def test_tables_agree_with_a_direct_solve_within_one_percent(rotor_tables):
         assert np.max(np.abs(t_tab - t_dir)[sig] / np.abs(t_dir[sig])) < 0.01
 
 
+def test_rotor_tables_are_read_once_per_process_and_cannot_be_written(rotor_tables):
+    """load_or_build hands every instance of a process the same tables (read once), refuses a
+    write to them, and reads another file (another FMU's copy) on its own."""
+    import shutil
+
+    from fmus.common import rotor
+    from orchestrator import build
+
+    path = build.rotor_table_file(build.BUILD_DIR / "cache")
+    first = rotor.load_or_build(path, rotor_tables.params)
+    assert rotor.load_or_build(path, rotor_tables.params) is first
+    assert np.array_equal(first.thrust, rotor_tables.thrust)
+    with pytest.raises(ValueError, match="read-only"):
+        first.thrust[0, 0, 0, 0, 0] = 1.0
+    copy = build.BUILD_DIR / "cache" / "tables_copy_for_test.npz"
+    try:
+        shutil.copy(path, copy)
+        other = rotor.load_or_build(copy, rotor_tables.params)
+        assert other is not first and np.array_equal(other.thrust, first.thrust)
+    finally:
+        copy.unlink(missing_ok=True)
+
+
 def test_rotor_moments_follow_eq_10_and_the_spin_directions(rotor_tables):
     """One rotor at a time: r x F of its thrust, and the reaction torque -spin Q about z."""
     layout = RotorLayout()

@@ -197,6 +197,8 @@ class RotorTables:
         self._offsets = corners @ strides
         self._corner_mask = corners.astype(bool)[None, :, :]
         self._flat = np.stack([self.thrust.ravel(), self.induced.ravel()], axis=1)
+        for table in (self.thrust, self.induced, self._flat):  # shared by instances: read-only
+            table.flags.writeable = False
         # Interval search on the non-uniform axes without a search per axis: each axis gets a
         # uniform "cell -> interval" table with cells half as wide as its narrowest interval, so
         # a cell holds at most one grid node and one comparison corrects the guess.
@@ -283,13 +285,33 @@ def same_params(a: RotorParams, b: RotorParams, rtol: float = 1e-6) -> bool:
     return all(math.isclose(da[k], db[k], rel_tol=rtol, abs_tol=1e-12) for k in _PARAM_KEYS)
 
 
+_LOADED: dict[tuple, RotorTables] = {}  # tables of this process, newest last (read-only)
+_KEEP = 4
+
+
+def _remember(key: tuple, make) -> RotorTables:
+    if key not in _LOADED:
+        _LOADED[key] = make()
+        while len(_LOADED) > _KEEP:
+            del _LOADED[next(iter(_LOADED))]
+    return _LOADED[key]
+
+
 def load_or_build(path: Path, params: RotorParams) -> RotorTables:
-    """Tables for ``params``: the bundled file when it was solved for them, else solved now."""
+    """Tables for ``params``: the bundled file when it was solved for them, else solved now.
+
+    Kept per process (by file identity, or by parameters when solved), so the runs after the
+    first in a worker process skip the 0.2 s of reading the file (or the seconds of solving);
+    nothing writes to a table after it is made.
+    """
     if path.exists():
-        tables = RotorTables.load(path)
+        st = path.stat()
+        tables = _remember(("file", str(path.resolve()), st.st_mtime_ns, st.st_size),
+                           lambda: RotorTables.load(path))
         if same_params(tables.params, params):
             return tables
-    return build_tables(params)
+    key = ("solved", *(round(asdict(params)[k], 12) for k in _PARAM_KEYS))
+    return _remember(key, lambda: build_tables(params))
 
 
 class RotorSet:
