@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from pathlib import Path
 
 from . import __version__
 
-EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
+EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 1, 2, 130, 143
 
 
 def positive(kind: type = float):
@@ -120,7 +121,9 @@ def _run(args) -> int:
     if result.summary["status"] == "failed":
         print(f"awes-cosim: error: {result.summary['error']}", file=sys.stderr)
         return EXIT_FAILED
-    return 0 if result.summary["status"] == "completed" else EXIT_INTERRUPTED
+    if result.summary["status"] == "completed":
+        return 0
+    return EXIT_TERMINATED if result.summary.get("error") else EXIT_INTERRUPTED
 
 
 def report(s: dict, out_dir: Path) -> str:
@@ -182,20 +185,41 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return EXIT_USAGE
     from . import campaign, paper
+    from .simulation import Terminated
 
     handlers = {"build": _build, "run": _run, "inspect": _inspect, "paper": paper.run_command,
                 "campaign": campaign.run_command}
+    restore = _on_sigterm(Terminated)
     try:
         return handlers[args.command](args)
-    except KeyboardInterrupt:
-        print("awes-cosim: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt as err:
+        terminated = isinstance(err, Terminated)
+        print(f"awes-cosim: {'terminated (SIGTERM)' if terminated else 'interrupted'}",
+              file=sys.stderr)
+        return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
     except Exception as err:
         if args.debug:
             raise
         code, message = classify(err)
         print(f"awes-cosim: error: {message}", file=sys.stderr)
         return code
+    finally:
+        restore()
+
+
+def _on_sigterm(exception: type[BaseException]):
+    """Raise ``exception`` in the main thread on SIGTERM (a batch system's stop, ``kill``), so a
+    run stops as on Ctrl-C: results written, FMUs terminated, workers shut down. Returns what
+    puts the previous handler back (nothing to do off the main thread, where none is set)."""
+    def handler(signum, frame):
+        raise exception()
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:
+        return lambda: None
+    return lambda: signal.signal(signal.SIGTERM, previous if previous is not None
+                                 else signal.SIG_DFL)
 
 
 def classify(err: Exception) -> tuple[int, str]:

@@ -42,6 +42,7 @@ from fmpy.fmi2 import (
 )
 
 from . import ssp
+from .scratch import mkdtemp
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 _STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
@@ -97,7 +98,7 @@ _EXTRACTED: dict[str, str] = {}
 def _extract(fmu_path: Path) -> str:
     digest = hashlib.sha256(fmu_path.read_bytes()).hexdigest()
     if digest not in _EXTRACTED or not Path(_EXTRACTED[digest]).exists():
-        _EXTRACTED[digest] = fmpy.extract(str(fmu_path))
+        _EXTRACTED[digest] = fmpy.extract(str(fmu_path), unzipdir=mkdtemp("awes_fmu_"))
     return _EXTRACTED[digest]
 
 

@@ -14,10 +14,11 @@ import hashlib
 import os
 import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from .scratch import mkdtemp
 
 _MATERIALIZED: dict[str, str] = {}
 WORKER_TIMEOUT = 120.0  # s a scheduler without workers is given before the study gives up
@@ -83,25 +84,21 @@ def system_archive(structure: str | None = None, replace: list[str] | tuple[str,
     return ssp.bundle(path, [BUILD_DIR / "fmus"], ssp.parse_replacements(replace))
 
 
-def _folder() -> Path:
-    return Path(tempfile.gettempdir()) / f"awes_cosim_{os.getpid()}"
-
-
 @atexit.register
 def _remove_materialized() -> None:
-    """Every worker process holds a copy of each system it ran (tens of MB): gone at exit."""
-    if _MATERIALIZED:
-        shutil.rmtree(_folder(), ignore_errors=True)
+    """Every worker process holds a copy of each system it ran (tens of MB): gone at exit (and
+    with the Dask worker's directory when the worker is killed, see scratch.py)."""
+    for path in _MATERIALIZED.values():
+        shutil.rmtree(Path(path).parent, ignore_errors=True)
 
 
 def materialize(archive: bytes) -> str:
-    """Write an .ssp archive received as bytes to this process's temp folder (once; removed
+    """Write an .ssp archive received as bytes to this process's scratch folder (once; removed
     when the process exits)."""
     key = hashlib.sha256(archive).hexdigest()[:16]
     path = _MATERIALIZED.get(key)
     if path is None or not os.path.exists(path):
-        folder = _folder()
-        folder.mkdir(exist_ok=True)
+        folder = Path(mkdtemp("awes_system_"))
         path = str(folder / f"system_{key}.ssp")
         tmp = path + ".tmp"
         Path(tmp).write_bytes(archive)

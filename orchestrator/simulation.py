@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import tempfile
+import signal
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -23,6 +23,7 @@ from . import ssp
 from .build import BUILD_DIR, SSP_SOURCE, build_all
 from .master import Master, MasterOptions, SimulationError, Slave, read_cosimulation_description
 from .observers import CsvWriter, Observer, Progress, Recorder
+from .scratch import mkdtemp
 from .summary import distance_to_reference, summarize
 
 DEFAULT_VARIANT = "SystemStructure"
@@ -30,6 +31,51 @@ DEFAULT_VARIANT = "SystemStructure"
 
 class UsageError(ValueError):
     """A bad option value, stated in one line."""
+
+
+class Terminated(KeyboardInterrupt):
+    """The process was told to stop (SIGTERM: a batch scheduler's time limit, ``kill``); handled
+    like Ctrl-C, so the run ends as "interrupted" with its results and summary written."""
+
+
+class _DeferredStop:
+    """SIGINT (Ctrl-C) and SIGTERM while FMUs run, turned into a stop between two steps.
+
+    pythonfmu runs an FMU's code in this interpreter, so the exception a signal handler raises
+    lands inside the FMU, which reports it as a failed doStep (measured: Ctrl-C gave "wind:
+    doStep failed ... unknown error"). While active, a signal is only recorded and
+    :meth:`check` raises it in the master: KeyboardInterrupt, or :class:`Terminated` for
+    SIGTERM. A second signal raises at once (for an FMU that hangs). Signals ignored by the
+    parent (a background job's SIGINT) stay ignored; off the main thread nothing changes.
+    """
+
+    def __init__(self):
+        self.pending: BaseException | None = None
+        self._previous: dict = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                if signal.getsignal(sig) is not signal.SIG_IGN:
+                    self._previous[sig] = signal.signal(sig, self._record)
+            except ValueError:  # not the main thread
+                break
+
+    def _record(self, signum, frame) -> None:
+        stop = Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+        if self.pending is not None:
+            raise stop
+        self.pending = stop
+
+    def check(self) -> None:
+        """Raise the stop a signal asked for, if any."""
+        if self.pending is not None:
+            stop, self.pending = self.pending, None
+            raise stop
+
+    def close(self) -> None:
+        """Put the previous handlers back."""
+        for sig, previous in self._previous.items():
+            signal.signal(sig, signal.SIG_DFL if previous is None else previous)
+        self._previous = {}
 
 
 @dataclass
@@ -233,7 +279,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
     slaves: dict[str, Slave] = {}
     master = None
     if not opt.keep_files:
-        out_dir = Path(tempfile.mkdtemp(prefix="awes_run_"))
+        out_dir = Path(mkdtemp("awes_run_"))
     else:
         out_dir = Path(opt.out_dir) if opt.out_dir else _default_out()
     status = "failed"
@@ -243,6 +289,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
     init_wall = 0.0
     error = None
     events: list[scen.Event] = []
+    stop = _DeferredStop()
     try:
         for name, comp in structure.components.items():
             slaves[name] = Slave(name, comp.path, debug=opt.debug)
@@ -271,6 +318,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
             events += scen.load(opt.scenario_file)
         runner = scen.ScenarioRunner(events, master, structure.units)
         master.initialize(params)
+        stop.check()
         init_wall = time.perf_counter() - wall0
         for s in slaves.values():
             s.wall = 0.0  # from here on: time in the FMUs while stepping
@@ -292,10 +340,12 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
                 master.step()
                 for o in obs:
                     o.update(master.time, master.values)
+                stop.check()
                 if alt is not None and master.values[alt] < 0.0:
                     break  # ground contact: the flight is over
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as err:
             status = "interrupted"
+            error = "terminated (SIGTERM)" if isinstance(err, Terminated) else None
         except SimulationError as err:  # keep what was computed: summary, plots, results.csv
             status, error = "failed", str(err)
         finally:
@@ -307,6 +357,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
             _write_failure(out_dir, str(err), sim_time, time.perf_counter() - wall0)
         raise
     finally:
+        stop.close()
         wall = time.perf_counter() - wall0
         if master is not None:
             master.close()

@@ -18,12 +18,13 @@ import io
 import math
 import os
 import shutil
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from lxml import etree
+
+from .scratch import mkdtemp
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -214,7 +215,7 @@ class _Files:
     def fmu(self, ref: str, context: str) -> Path:
         if self.archive:
             if self.workdir is None:
-                self.workdir = Path(tempfile.mkdtemp(prefix="awes_ssp_"))
+                self.workdir = Path(mkdtemp("awes_ssp_"))
             try:
                 return Path(self.archive.extract(ref, self.workdir))
             except KeyError:

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -216,6 +219,63 @@ def test_an_interrupted_run_keeps_its_results_and_frees_the_fmus(built, tmp_path
     again = simulate(stop_time=0.5, fault="none", out_dir=str(tmp_path / "s"), plots=False,
                      progress=False)
     assert again.summary["status"] == "completed"
+
+
+def _signal_when(proc: subprocess.Popen, ready, sig: int, timeout: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not ready() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert proc.poll() is None, "the command ended before the signal"
+    proc.send_signal(sig)
+
+
+@pytest.mark.parametrize("sig, code, error", [(signal.SIGINT, 130, None),
+                                              (signal.SIGTERM, 143, "terminated (SIGTERM)")])
+def test_a_signal_stops_a_run_between_steps_with_its_results(built, tmp_path, sig, code, error):
+    """Ctrl-C or SIGTERM to `awes-cosim run` while the FMUs step (the real path: the signal
+    arrives while FMU code runs in the interpreter): the run stops between two steps as
+    interrupted, not as an FMU failure, with results.csv up to the time in summary.json."""
+    out = tmp_path / "r"
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", "--stop-time",
+                             "60", "--quiet", "--no-plots", "--out", str(out)],
+                            stderr=subprocess.PIPE, text=True)
+    results = out / "results.csv"
+    _signal_when(proc, lambda: results.exists() and results.stat().st_size > 100_000, sig)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == code, stderr
+    assert "failed" not in stderr and "Traceback" not in stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and summary["error"] == error
+    assert 0.0 < summary["sim_time_s"] < 60.0
+    with results.open() as f:
+        rows = list(csv.DictReader(f))
+    assert float(rows[-1]["time"]) == pytest.approx(summary["sim_time_s"], abs=1e-9)
+
+
+def test_a_stopped_campaign_keeps_its_rows_and_leaves_no_files(built, tmp_path):
+    """SIGTERM to a campaign while its Dask workers run tasks (they are killed, so no exit
+    handler runs in them): exit 143, the finished rows kept, and no system copy or extracted FMU
+    left in the temporary folder (they live in the workers' Dask directories)."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    out = tmp_path / "c"
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "campaign", "--runs", "8",
+                             "--stop-time", "40", "--fault-after", "20", "--out", str(out)],
+                            stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                            env={**os.environ, "TMPDIR": str(tmp)})
+    table = out / "campaign.csv"
+    _signal_when(proc, lambda: table.exists() and len(table.read_text().splitlines()) >= 2,
+                 signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 143, stderr
+    assert stderr.strip().splitlines()[-1] == "awes-cosim: terminated (SIGTERM)"
+    with table.open() as f:
+        rows = list(csv.DictReader(f))
+    assert 1 <= len(rows) < 8 and all(r["status"] == "completed" for r in rows)
+    time.sleep(2.0)  # the nannies remove their workers' folders as they stop
+    left = [p.relative_to(tmp) for p in tmp.rglob("*") if p.name.startswith("awes_")]
+    assert (tmp / "dask-scratch-space").exists()  # the workers did use this folder
+    assert left == []
 
 
 def test_scenario_file_events_and_command_line_fault(built, tmp_path):
