@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
 
@@ -59,10 +60,10 @@ def test_parameter_ranges_are_in_the_model_description(built):
     assert float(bounded["controller.elevation"][1]) == pytest.approx(math.pi / 2)
 
 
-def test_an_fmu_rejects_an_out_of_range_parameter_in_any_tool(built):
+def test_an_fmu_rejects_an_out_of_range_parameter_in_any_tool(built, tmp_path):
     """Plain fmpy (not our master) setting aircraft.mass = 0: enterInitializationMode fails and
     the FMU's log names the variable. In a subprocess: pythonfmu 0.7 cannot free an instance
-    after a fatal error without crashing the host."""
+    after a fatal error without crashing the host (so fmpy's extraction stays: in tmp_path)."""
     script = (
         "import fmpy\n"
         "log = []\n"
@@ -73,7 +74,7 @@ def test_an_fmu_rejects_an_out_of_range_parameter_in_any_tool(built):
         "except Exception as err:\n"
         "    print('FAILED', err, log[-1], flush=True)\n")
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                         timeout=120)
+                         timeout=120, env={**os.environ, "TMPDIR": str(tmp_path)})
     assert "FAILED fmi2EnterInitializationMode" in out.stdout, out.stdout + out.stderr
     assert "mass = 0 kg: must be above 0" in out.stdout
 
