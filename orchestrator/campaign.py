@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .cli import add_replace_option, add_set_option, positive
-from .parallel import dask_client, run_one, system_archive
+from .parallel import check_environment, dask_client, environment, run_one, system_archive
 from .ssp import parse_replacements
 from .summary import distance_to_reference
 
@@ -78,8 +78,11 @@ OWNED = {"wind.mean_speed": "drawn in --wind-min..--wind-max", "wind.seed": "dra
 
 
 def pair_task(archive: bytes, run: int, choice: dict, stop_time: float, fault_after: float,
-              no_aftc_too: bool, overrides: tuple[str, ...] = ()) -> dict:
-    """Worker task: the no-fault run, then the fault run(s) of one campaign row."""
+              no_aftc_too: bool, overrides: tuple[str, ...] = (),
+              expected: dict[str, str] | None = None) -> dict:
+    """Worker task: the no-fault run, then the fault run(s) of one campaign row (on a worker
+    whose environment is ``expected``, or it raises and the row is a 'task failed' row)."""
+    check_environment(expected)
     common = {"wind": choice["wind_mps"], "seed": choice["seed"], "stop_time": stop_time,
               "plots": False, "keep_files": False, "overrides": list(overrides)}
     row = {"run": run, **choice}
@@ -207,7 +210,8 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                 shared = client.scatter(archive, broadcast=True)
                 choices = {i: draw(seed, i, wind_min, wind_max) for i in todo}
                 futures = {client.submit(pair_task, shared, i, choices[i], stop_time,
-                                         fault_after, no_aftc_too, overrides, pure=False): i
+                                         fault_after, no_aftc_too, overrides, environment(),
+                                         pure=False): i
                            for i in todo}
                 for fut in as_completed(futures):
                     row = task_row(fut, futures[fut], choices[futures[fut]])

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .cli import add_replace_option, add_set_option, positive
-from .parallel import TRAJECTORY, dask_client, run_one, system_archive
+from .parallel import TRAJECTORY, dask_client, environment, run_one, system_archive
 from .summary import distance_to_reference
 
 POINTS = (("I", "bottom", math.pi), ("II", "ascending", 1.5 * math.pi), ("III", "top", 0.0),
@@ -148,7 +148,8 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
         def submit(name: str, changes: tuple[str, ...], **kw):
             opts = {**base, **kw, "overrides": list(changes),
                     "out_dir": str(out / "runs" / name)}
-            return client.submit(run_one, shared, opts, FIGURE_COLUMNS, pure=False)
+            return client.submit(run_one, shared, opts, FIGURE_COLUMNS, environment(),
+                                 pure=False)
 
         log(f"{len(studies)} no-failure runs ...")
         refs = {k: submit(f"{k}_no_failure", ch, fault="none") for k, ch in studies.items()}

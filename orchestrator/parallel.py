@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import functools
 import hashlib
 import os
 import shutil
@@ -26,6 +27,32 @@ WORKER_TIMEOUT = 120.0  # s a scheduler without workers is given before the stud
 
 class ClusterError(RuntimeError):
     """The Dask cluster cannot run the study (no workers, say), stated in one line."""
+
+
+@functools.cache
+def environment() -> dict[str, str]:
+    """What a worker's results depend on besides the FMUs it is sent: the master's own code
+    (a digest of orchestrator/*.py) and the numerical packages it and the FMUs import."""
+    import fmpy
+    import pythonfmu
+
+    digest = hashlib.sha256()
+    for path in sorted(Path(__file__).parent.glob("*.py")):
+        digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    return {"awes-cosim master": digest.hexdigest()[:12], "python": sys.version.split()[0],
+            "numpy": np.__version__, "fmpy": fmpy.__version__,
+            "pythonfmu": pythonfmu.__version__}
+
+
+def environment_mismatch(local: dict[str, str], workers: dict[str, dict[str, str]]) -> str:
+    """'' when every worker runs what this process runs, else one line naming the difference."""
+    for address, theirs in sorted(workers.items()):
+        for key, value in local.items():
+            if theirs.get(key) != value:
+                return (f"worker {address} runs {key} {theirs.get(key)}, the study {value}: "
+                        "install the same awes-cosim and packages on every worker, or its rows "
+                        "would not replay here")
+    return ""
 
 
 @contextlib.contextmanager
@@ -47,6 +74,9 @@ def dask_client(workers: int = 2, scheduler: str | None = None):
                     raise ClusterError(
                         f"{scheduler}: no worker connected within {WORKER_TIMEOUT:g} s (start "
                         f"some with: dask worker {scheduler} --nthreads 1)") from None
+            mismatch = environment_mismatch(environment(), client.run(environment))
+            if mismatch:
+                raise ClusterError(mismatch)
             threads = max(client.nthreads().values(), default=1)
             if threads > 1:
                 print(f"awes-cosim: note: the workers of {scheduler} run up to {threads} threads "
@@ -110,10 +140,29 @@ def materialize(archive: bytes) -> str:
 TRAJECTORY = ("time", "aircraft.x", "aircraft.y", "aircraft.z")
 
 
-def run_one(archive: bytes, options: dict, columns: tuple[str, ...] = TRAJECTORY) -> dict:
-    """Worker task: one simulate() run; returns its summary and the requested columns."""
+def check_environment(expected: dict[str, str] | None) -> None:
+    """In a task: RuntimeError naming the difference when this worker does not run the study's
+    ``expected`` :func:`environment` (a worker that joined after the study's first check)."""
+    if expected is None or environment() == expected:
+        return
+    try:
+        from distributed import get_worker
+
+        where = get_worker().address
+    except (ImportError, ValueError):
+        where = f"process {os.getpid()}"
+    raise RuntimeError(environment_mismatch(expected, {where: environment()}))
+
+
+def run_one(archive: bytes, options: dict, columns: tuple[str, ...] = TRAJECTORY,
+            expected: dict[str, str] | None = None) -> dict:
+    """Worker task: one simulate() run; returns its summary and the requested columns.
+
+    ``expected``: the study's :func:`environment`; a worker that differs raises instead.
+    """
     from .simulation import RunOptions, simulate
 
+    check_environment(expected)
     opt = RunOptions(**{**options, "structure": materialize(archive), "progress": False})
     try:
         result = simulate(opt)

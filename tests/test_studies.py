@@ -250,3 +250,21 @@ def test_a_cluster_with_threaded_workers_gets_a_note(capsys):
                 assert client.submit(sum, [1, 2]).result() == 3
         err = capsys.readouterr().err
         assert ("--nthreads 1" in err) is noted, err
+
+
+def test_a_worker_with_other_code_or_packages_is_refused():
+    """A worker whose master code or numerical packages differ from this process's: one line
+    naming the worker and the difference, at the study's start (dask_client) or in a task of a
+    worker that joined later (check_environment), instead of rows that would not replay."""
+    from orchestrator import parallel
+
+    here = parallel.environment()
+    assert set(here) == {"awes-cosim master", "python", "numpy", "fmpy", "pythonfmu"}
+    assert parallel.environment_mismatch(here, {"tcp://a:1": dict(here)}) == ""
+    other = {**here, "numpy": "1.26.4"}
+    line = parallel.environment_mismatch(here, {"tcp://a:1": dict(here), "tcp://b:2": other})
+    assert line.startswith(f"worker tcp://b:2 runs numpy 1.26.4, the study {here['numpy']}")
+    parallel.check_environment(here)  # this process runs itself
+    parallel.check_environment(None)
+    with pytest.raises(RuntimeError, match=r"worker process \d+ runs numpy .*, the study 0.0"):
+        parallel.check_environment({**here, "numpy": "0.0"})
