@@ -123,7 +123,8 @@ def _run(args) -> int:
         return EXIT_FAILED
     if result.summary["status"] == "completed":
         return 0
-    return EXIT_TERMINATED if result.summary.get("error") else EXIT_INTERRUPTED
+    terminated = "SIGTERM" in (result.summary.get("error") or "")  # see simulation.Terminated
+    return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
 
 
 def report(s: dict, out_dir: Path) -> str:

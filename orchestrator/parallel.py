@@ -101,9 +101,10 @@ def system_archive(structure: str | None = None, replace: list[str] | tuple[str,
     """What the workers run: the built reference system or ``structure`` (.ssp or .ssd), with
     ``COMPONENT=FMU`` replacements, as one self-contained .ssp archive.
 
-    The archive is checked as a run checks its system before loading an FMU, once for each of
-    ``checks`` (RunOptions fields: the study's option sets), so a replacement that does not fit
-    or a bad --set is one line before any worker starts, not a failure in every task.
+    The system is first checked as a run checks it before loading an FMU, with each of
+    ``checks`` (RunOptions fields: the option sets the study's runs will use), so a replacement
+    that does not fit or a bad --set is one line before any worker starts, not a failure in
+    every task.
     """
     from . import ssp
     from .build import BUILD_DIR
