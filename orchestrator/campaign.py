@@ -28,6 +28,7 @@ from .ssp import parse_replacements
 from .summary import distance_to_reference
 
 FIELDS = ["run", "wind_mps", "seed", "fault_time_s", "fault_phase_deg", "fault_position",
+          "fault_value_deg",
           "status", "detected", "detection_delay_s", "false_alarm", "avg_distance_m",
           "max_distance_m", "min_altitude_m", "ground_contact_time_s", "loop_period_s",
           "no_aftc_avg_distance_m", "no_aftc_max_distance_m", "no_aftc_min_altitude_m",
@@ -37,12 +38,16 @@ COLUMNS = ("time", "aircraft.x", "aircraft.y", "aircraft.z", "controller.pos_L",
 POSITIONS = (("top", 0.0), ("descending", 90.0), ("bottom", 180.0), ("ascending", 270.0))
 
 
-def draw(campaign_seed: int, index: int, wind_min: float, wind_max: float) -> dict:
-    """The random choices of run ``index`` (reproducible from the two seeds)."""
+def draw(campaign_seed: int, index: int, wind_min: float, wind_max: float,
+         fault_value_max: float = 0.0) -> dict:
+    """The random choices of run ``index`` (reproducible from the two seeds): mean wind, wind
+    seed, loop phase of the fault and the angle the rudder sticks at, uniform in
+    +/-``fault_value_max`` deg (drawn last, so the other draws do not depend on it)."""
     rng = np.random.default_rng([campaign_seed, index])
     return {"wind_mps": round(float(rng.uniform(wind_min, wind_max)), 3),
             "seed": int(rng.integers(1, 2**31 - 1)),
-            "fault_phase_deg": round(float(rng.uniform(0.0, 360.0)), 2)}
+            "fault_phase_deg": round(float(rng.uniform(0.0, 360.0)), 2),
+            "fault_value_deg": round(float(rng.uniform(-1.0, 1.0)) * fault_value_max, 2) + 0.0}
 
 
 def phase_time(res: dict, phase_deg: float, after: float) -> float | None:
@@ -68,6 +73,7 @@ def replay_commands(row: dict, stop_time: float, out: str, system: str = ""
     ref = f"{out}/replay_{row['run']}_no_fault"
     return (f"awes-cosim run {common} --fault none --out {ref}",
             f"awes-cosim run {common} --fault rudder-stuck --fault-time {row['fault_time_s']} "
+            f"--fault-value {float(row.get('fault_value_deg') or 0.0):g} "
             f"--reference {ref} --out {out}/replay_{row['run']}_fault")
 
 
@@ -99,6 +105,7 @@ def pair_task(archive: bytes, run: int, choice: dict, stop_time: float, fault_af
     period = rs["loop_period_s"]
     for aftc, prefix in ((True, ""), (False, "no_aftc_")) if no_aftc_too else ((True, ""),):
         run_ = run_one(archive, {**common, "fault": "rudder-stuck", "fault_time": tf,
+                                 "fault_value_deg": choice.get("fault_value_deg", 0.0),
                                  "aftc": aftc}, COLUMNS)
         s, cols = run_["summary"], run_["columns"]
         if s["status"] == "failed":
@@ -125,9 +132,12 @@ def _read_done(path: Path) -> dict[int, dict]:
     if not path.exists():
         return {}
     with path.open() as f:
-        rows = {int(r["run"]): r for r in csv.DictReader(f) if r.get("run")}
+        reader = csv.DictReader(f)
+        rows = {int(r["run"]): r for r in reader if r.get("run")}
     kept = {i: r for i, r in rows.items() if not r.get("status", "").startswith(TASK_FAILED)}
-    if len(kept) < len(rows):
+    for r in kept.values():
+        r.setdefault("fault_value_deg", "0")  # a table of a version that stuck it at 0 only
+    if len(kept) < len(rows) or reader.fieldnames != FIELDS:
         tmp = path.with_suffix(".csv.tmp")
         with tmp.open("w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
@@ -158,11 +168,13 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                  seed: int = 2026, wind_min: float = 8.0, wind_max: float = 14.0,
                  stop_time: float = 70.0, fault_after: float = 30.0,
                  no_aftc_too: bool = False, progress: bool = True, structure: str | None = None,
-                 replace: tuple[str, ...] = (), overrides: tuple[str, ...] = ()) -> list[dict]:
+                 replace: tuple[str, ...] = (), overrides: tuple[str, ...] = (),
+                 fault_value_max: float = 0.0) -> list[dict]:
     """Run (or resume) a campaign; rows stream into ``out/campaign.csv``. Returns all rows.
 
     ``structure`` and ``replace`` run it on another system than the built reference one;
-    ``overrides`` (--set COMPONENT.PARAMETER=VALUE) apply to every run.
+    ``overrides`` (--set COMPONENT.PARAMETER=VALUE) apply to every run; the rudder sticks at
+    an angle drawn uniform in +/-``fault_value_max`` deg (0: at 0 deg, the paper's fault).
     """
     import shlex
 
@@ -174,6 +186,8 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
         raise UsageError(f"--wind-min {wind_min} --wind-max {wind_max}: need 0 < min <= max")
     if not 0 <= fault_after < stop_time:
         raise UsageError(f"--fault-after {fault_after}: must be in [0, --stop-time {stop_time})")
+    if not 0 <= fault_value_max < 90:
+        raise UsageError(f"--fault-value-max {fault_value_max}: must be in [0, 90) deg")
     overrides = tuple(overrides)
     refuse_owned(overrides, OWNED)
     # the system, and every value a row can set, checked before any output
@@ -186,10 +200,12 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
     table = out / "campaign.csv"
     settings = {"seed": seed, "wind_min": wind_min, "wind_max": wind_max,
                 "stop_time": stop_time, "fault_after": fault_after, "no_aftc_too": no_aftc_too,
-                "system": system, "overrides": list(overrides)}
+                "system": system, "overrides": list(overrides),
+                "fault_value_max": fault_value_max}
     settings_file = out / "campaign.json"
     if settings_file.exists() and table.exists():
-        before = {"system": [], "overrides": [], **json.loads(settings_file.read_text())}
+        before = {"system": [], "overrides": [], "fault_value_max": 0.0,
+                  **json.loads(settings_file.read_text())}
         if before != settings:
             raise UsageError(f"{out}: holds a campaign with other settings {before}; use "
                              "another --out")
@@ -208,7 +224,7 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
 
             with dask_client(workers, scheduler) as client:
                 shared = client.scatter(archive, broadcast=True)
-                choices = {i: draw(seed, i, wind_min, wind_max) for i in todo}
+                choices = {i: draw(seed, i, wind_min, wind_max, fault_value_max) for i in todo}
                 futures = {client.submit(pair_task, shared, i, choices[i], stop_time,
                                          fault_after, no_aftc_too, overrides, environment(),
                                          pure=False): i
@@ -227,7 +243,8 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
     rows = [done[i] for i in sorted(done) if i < runs]
     plot_campaign(rows, out, no_aftc_too)
     (out / "campaign_summary.json").write_text(
-        json.dumps(summarize_campaign(rows, wind_min, wind_max), indent=2) + "\n")
+        json.dumps(summarize_campaign(rows, wind_min, wind_max, fault_value_max=fault_value_max),
+                   indent=2) + "\n")
     return rows
 
 
@@ -240,9 +257,10 @@ def _stats(values: np.ndarray) -> dict | None:
 
 
 def summarize_campaign(rows: list[dict], wind_min: float, wind_max: float,
-                       bins: int = 3) -> dict:
-    """Counts and the median / 90th percentile / maximum of the row figures, overall and in
-    ``bins`` equal wind bins (campaign_summary.json)."""
+                       bins: int = 3, fault_value_max: float = 0.0) -> dict:
+    """Counts and the median / 90th percentile / maximum of the row figures, overall, in
+    ``bins`` equal wind bins and, when the stuck angle was drawn, in ``bins`` equal bins of its
+    magnitude (campaign_summary.json). Ground contacts count completed rows with AFTC."""
     ok = [r for r in rows if r.get("status") == "completed"]
     period = _num(ok, "loop_period_s")
     out = {"rows": len(rows), "completed": len(ok), "failed": len(rows) - len(ok),
@@ -255,15 +273,24 @@ def summarize_campaign(rows: list[dict], wind_min: float, wind_max: float,
     for key in figures:
         out[key] = _stats(_num(ok, key))
     out["detection_delay_loops"] = _stats(_num(ok, "detection_delay_s") / period)
-    edges = np.linspace(wind_min, wind_max, bins + 1)
-    wind = _num(ok, "wind_mps")
-    out["by_wind"] = []
-    for lo, hi in itertools.pairwise(edges):
-        inside = [r for r, w in zip(ok, wind, strict=True)
-                  if lo <= w < hi or (hi == edges[-1] and w == hi)]
-        out["by_wind"].append({"wind_mps": [round(float(lo), 3), round(float(hi), 3)],
-                               "completed": len(inside),
-                               **{k: _stats(_num(inside, k)) for k in figures[:3]}})
+
+    def binned(values: np.ndarray, lo: float, hi: float, name: str) -> list[dict]:
+        edges = np.linspace(lo, hi, bins + 1)
+        table = []
+        for a, b in itertools.pairwise(edges):
+            inside = [r for r, v in zip(ok, values, strict=True)
+                      if a <= v < b or (b == edges[-1] and v == b)]
+            table.append({name: [round(float(a), 3), round(float(b), 3)],
+                          "completed": len(inside),
+                          "ground_contacts_with_aftc": sum(
+                              bool(r.get("ground_contact_time_s")) for r in inside),
+                          **{k: _stats(_num(inside, k)) for k in figures[:3]}})
+        return table
+
+    out["by_wind"] = binned(_num(ok, "wind_mps"), wind_min, wind_max, "wind_mps")
+    if fault_value_max > 0:
+        out["by_fault_value"] = binned(np.abs(_num(ok, "fault_value_deg")), 0.0,
+                                       fault_value_max, "abs_fault_value_deg")
     return out
 
 
@@ -298,7 +325,8 @@ def _num(rows, key):
 
 
 def plot_campaign(rows: list[dict], out: Path, no_aftc_too: bool) -> None:
-    """Detection delay and maximum distance against wind speed."""
+    """Detection delay and maximum distance against wind speed (coloured by the stuck angle
+    when it was drawn; rows whose AFTC run reached the ground ringed)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -307,11 +335,22 @@ def plot_campaign(rows: list[dict], out: Path, no_aftc_too: bool) -> None:
     if not rows:
         return
     wind = _num(rows, "wind_mps")
+    angle = np.nan_to_num(_num(rows, "fault_value_deg"))
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
-    axes[0].scatter(wind, _num(rows, "detection_delay_s"), s=14)
+    style = {"s": 14}
+    if np.any(angle != 0):
+        limit = float(np.abs(angle).max())
+        style.update(c=angle, cmap="coolwarm", vmin=-limit, vmax=limit)
+    points = axes[0].scatter(wind, _num(rows, "detection_delay_s"), **style)
     axes[0].set(xlabel="mean wind (m/s)", ylabel="detection delay (s)",
                 title="Rudder fault detection delay")
-    axes[1].scatter(wind, _num(rows, "max_distance_m"), s=14, label="AFTC")
+    axes[1].scatter(wind, _num(rows, "max_distance_m"), label="AFTC", **style)
+    crashed = np.array([bool(r.get("ground_contact_time_s")) for r in rows])
+    if crashed.any():
+        axes[1].scatter(wind[crashed], _num(rows, "max_distance_m")[crashed], s=60,
+                        facecolors="none", edgecolors="k", label="AFTC: ground contact")
+    if "c" in style:
+        fig.colorbar(points, ax=axes, label="stuck rudder angle (deg)", shrink=0.9)
     if no_aftc_too:
         axes[1].scatter(wind, _num(rows, "no_aftc_max_distance_m"), s=14, marker="x",
                         label="no AFTC")
@@ -348,6 +387,9 @@ def add_parser(sub) -> None:
                    help="earliest fault time (default 30 s, after the start-up transient)")
     p.add_argument("--no-aftc-too", action="store_true",
                    help="also run every fault without AFTC")
+    p.add_argument("--fault-value-max", type=float, default=0.0, metavar="DEG",
+                   help="the rudder sticks at an angle drawn uniform in +/-DEG (default 0: "
+                        "stuck at 0 deg, the paper's fault)")
     add_set_option(p, "every run of the campaign")
     p.add_argument("--structure", metavar="SSP_OR_SSD",
                    help="system to run (default: the built reference system)")
@@ -359,7 +401,8 @@ def run_command(args) -> int:
     run_campaign(Path(args.out), args.runs, args.workers, args.scheduler, args.seed,
                  args.wind_min, args.wind_max, args.stop_time, args.fault_after,
                  args.no_aftc_too, progress=True, structure=args.structure,
-                 replace=tuple(args.replace), overrides=tuple(args.overrides))
+                 replace=tuple(args.replace), overrides=tuple(args.overrides),
+                 fault_value_max=args.fault_value_max)
     summary = json.loads((Path(args.out) / "campaign_summary.json").read_text())  # as written
 
     def fig(key: str, unit: str) -> str:

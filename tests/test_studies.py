@@ -89,10 +89,10 @@ def dask_cluster_processes(tmp_path):
 @pytest.fixture(scope="module")
 def campaign(built, tmp_path_factory):
     """Two rows on a LocalCluster, then resumed to three on a scheduler given by address; every
-    run with half the paper's wind perturbation (--set)."""
+    run with half the paper's wind perturbation (--set), the rudder stuck within +/-2 deg."""
     out = tmp_path_factory.mktemp("campaign")
     kw = {"workers": 2, "seed": 7, "stop_time": 50.0, "fault_after": 20.0, "progress": False,
-          "overrides": ("wind.turbulence=0.05",)}
+          "overrides": ("wind.turbulence=0.05",), "fault_value_max": 2.0}
     first = run_campaign(out, 2, **kw)
     cluster = tmp_path_factory.mktemp("cluster")
     with dask_cluster_processes(cluster) as address:
@@ -152,6 +152,44 @@ def test_a_failed_task_is_a_row_and_is_recomputed_on_resume(tmp_path):
         assert [r["run"] for r in csv.DictReader(f)] == ["0", "2"]
 
 
+def test_the_stuck_angle_is_drawn_last_and_carried_by_the_replay():
+    """--fault-value-max: the angle lies within +/-max and leaves the wind, seed and phase of a
+    row as they are without it; the fault replay command sticks the rudder at that angle."""
+    from orchestrator.campaign import replay_commands
+
+    for i in range(20):
+        plain, drawn = draw(3, i, 8.0, 14.0), draw(3, i, 8.0, 14.0, 12.0)
+        assert plain["fault_value_deg"] == 0.0
+        assert {k: v for k, v in drawn.items() if k != "fault_value_deg"} == {
+            k: v for k, v in plain.items() if k != "fault_value_deg"}
+        assert abs(drawn["fault_value_deg"]) <= 12.0
+    angles = [draw(3, i, 8.0, 14.0, 12.0)["fault_value_deg"] for i in range(200)]
+    assert min(angles) < -10.0 and max(angles) > 10.0  # the whole range is drawn
+    _, fault = replay_commands({"run": 4, "wind_mps": 9.1, "seed": 5, "fault_time_s": 40.2,
+                                "fault_value_deg": -3.25}, 70.0, "out")
+    assert "--fault rudder-stuck --fault-time 40.2 --fault-value -3.25 " in fault
+
+
+def test_a_table_of_an_earlier_version_is_rewritten_with_the_new_columns(tmp_path):
+    """campaign.csv written before the stuck-angle column: resuming rewrites it with today's
+    header, the earlier rows keep their values and get the 0 deg they were run with."""
+    from orchestrator.campaign import FIELDS, _read_done
+
+    table = tmp_path / "campaign.csv"
+    old = [f for f in FIELDS if f != "fault_value_deg"]
+    with table.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=old)
+        w.writeheader()
+        w.writerow({"run": 0, "wind_mps": 9.5, "status": "completed", "max_distance_m": 12.5})
+    done = _read_done(table)
+    assert done[0]["fault_value_deg"] == "0" and done[0]["max_distance_m"] == "12.5"
+    with table.open() as f:
+        reader = csv.DictReader(f)
+        rows = list(reader)
+    assert reader.fieldnames == FIELDS
+    assert rows[0]["fault_value_deg"] == "0" and rows[0]["wind_mps"] == "9.5"
+
+
 def test_campaign_summary_statistics_on_known_rows():
     """Median, 90th percentile and maximum over completed rows only; wind bins split the range
     and the top edge belongs to the last bin; delays in loops divide by each row's period."""
@@ -173,11 +211,20 @@ def test_campaign_summary_statistics_on_known_rows():
     assert [b["completed"] for b in s["by_wind"]] == [1, 1, 2]
     assert s["by_wind"][2]["max_distance_m"]["max"] == 40.0
     assert s["no_aftc_max_distance_m"] is None
+    assert "by_fault_value" not in s
+    for r, angle in zip(rows, ("-1", "2.5", "-5.5", "6", "0"), strict=True):
+        r["fault_value_deg"] = angle
+    rows[3]["ground_contact_time_s"] = "61.2"
+    by = summarize_campaign(rows, 8.0, 14.0, bins=3, fault_value_max=6.0)["by_fault_value"]
+    assert [b["abs_fault_value_deg"] for b in by] == [[0.0, 2.0], [2.0, 4.0], [4.0, 6.0]]
+    assert [b["completed"] for b in by] == [1, 1, 2]  # |angle| binned; 6 is in the last bin
+    assert [b["ground_contacts_with_aftc"] for b in by] == [0, 0, 1]
+    assert by[2]["max_distance_m"]["max"] == 40.0
 
 
 def test_a_campaign_row_replays_alone(campaign):
-    """Run 0's two recorded `awes-cosim run` commands (carrying the campaign's --set) give the
-    same detection delay and distances."""
+    """Run 0's two recorded `awes-cosim run` commands (carrying the campaign's --set and the
+    row's stuck angle) give the same detection delay and distances."""
     import shlex
 
     from orchestrator.cli import main
@@ -192,6 +239,7 @@ def test_a_campaign_row_replays_alone(campaign):
     ref, fault = (json.loads((out / f"replay_0_{k}" / "summary.json").read_text())
                   for k in ("no_fault", "fault"))
     assert ref["turbulence"] == fault["turbulence"] == 0.05
+    assert fault["fault"]["value"] == float(row["fault_value_deg"]) != 0.0
     assert fault["detection_delay_s"] == pytest.approx(float(row["detection_delay_s"]), rel=1e-5)
     assert fault["avg_distance_to_reference_m"] == pytest.approx(float(row["avg_distance_m"]),
                                                                  rel=1e-5)
