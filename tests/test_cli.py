@@ -80,6 +80,8 @@ def test_bad_input_gets_one_clear_line_and_exit_code_2(built, tmp_path, args, me
      "the study sets wind.mean_speed itself (drawn in --wind-min..--wind-max)"),
     (["campaign", "--runs", "1", "--wind-min", "0"],
      "--wind-min 0.0 --wind-max 14.0: need 0 < min <= max"),
+    (["campaign", "--runs", "1", "--fault-value-max", "95"],
+     "--fault-value-max 95.0: must be in [0, 90) deg"),
 ])
 def test_bad_counts_and_times_are_refused_before_any_work(built, tmp_path, args, message):
     """Zero or negative steps, runs and workers, a fault after the end, a missing system or
