@@ -1,10 +1,10 @@
 """The co-simulation master: slaves, initialization, Gauss-Seidel or Jacobi stepping.
 
-Split after libcosim: a :class:`Slave` wraps one FMU instance (fmpy) with pre-allocated buffers, so
-every step does one batched ``fmi2SetReal`` of the connected inputs and one batched
-``fmi2GetReal`` of the outputs per FMU; :class:`Master` owns the connection graph and the
-algorithm; manipulators (``scenario.py``) change inputs at given times; observers
-(``observers.py``) see every step.
+Split after libcosim: a :class:`Slave` wraps one FMU instance (fmpy) with pre-allocated buffers,
+so every step does one batched ``fmi2SetReal`` of the connected inputs and one batched
+``fmi2GetReal`` of the outputs per FMU (and one per Integer and Boolean, where it has them);
+:class:`Master` owns the connection graph and the algorithm; manipulators (``scenario.py``)
+change inputs at given times; observers (``observers.py``) see every step.
 
 Stepping order (Gauss-Seidel): components whose outputs feed other components' inputs *directly*
 (ModelStructure/Outputs dependencies) must be stepped after their sources; that graph fixes the
@@ -45,6 +45,7 @@ from . import ssp
 from .scratch import mkdtemp
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
+DISCRETE_ORDER = ("Real", "Integer", "Boolean")  # types a connection may carry, in buffer order
 _STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
 
 
@@ -188,8 +189,9 @@ class Slave:
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
                              instanceName=self.instance_name)
         self.instantiated = False
-        self.outputs: list[str] = [v.name for v in self.md.modelVariables
-                                   if v.causality == "output" and v.type == "Real"]
+        # every Real, Integer and Boolean output, Reals first (values travel as doubles)
+        self.outputs: list[str] = [v.name for t in DISCRETE_ORDER for v in self.md.modelVariables
+                                   if v.causality == "output" and v.type == t]
         self.inputs: list[str] = []
         self.wall = 0.0  # seconds spent in this FMU's calls
 
@@ -206,27 +208,52 @@ class Slave:
         self.instantiated = True
 
     def bind(self, inputs: list[str]) -> None:
-        """Allocate the buffers of the connected inputs and the recorded outputs."""
-        self.inputs = inputs
-        vr_in = [self.variables[n].valueReference for n in inputs]
-        vr_out = [self.variables[n].valueReference for n in self.outputs]
-        self._in_vr = (ctypes.c_uint * len(vr_in))(*vr_in)
-        self._out_vr = (ctypes.c_uint * len(vr_out))(*vr_out)
-        self._in_buf = (ctypes.c_double * max(1, len(vr_in)))()
-        self._out_buf = (ctypes.c_double * max(1, len(vr_out)))()
-        self.in_values = np.ctypeslib.as_array(self._in_buf)[: len(vr_in)]
-        self.out_values = np.ctypeslib.as_array(self._out_buf)[: len(vr_out)]
-        self._n_in, self._n_out = len(vr_in), len(vr_out)
+        """Allocate the buffers of the connected inputs and the recorded outputs.
+
+        ``in_values`` and ``out_values`` hold every value as a double, Reals first; Integer and
+        Boolean values go through their own typed buffers (one batched call per type).
+        """
+        self.inputs = sorted(inputs, key=lambda n: DISCRETE_ORDER.index(self.variables[n].type))
+        self._in = self._batches(self.inputs, "Set")
+        self._out = self._batches(self.outputs, "Get")
+        self._in_buf = (ctypes.c_double * max(1, len(self.inputs)))()
+        self._out_buf = (ctypes.c_double * max(1, len(self.outputs)))()
+        self.in_values = np.ctypeslib.as_array(self._in_buf)[: len(self.inputs)]
+        self.out_values = np.ctypeslib.as_array(self._out_buf)[: len(self.outputs)]
+
+    def _batches(self, names: list[str], verb: str) -> list[tuple]:
+        """(type, value references, count, offset, typed buffer or None, fmi2 function) for each
+        type present in ``names`` (ordered by type)."""
+        out, offset = [], 0
+        for t in DISCRETE_ORDER:
+            vrs = [self.variables[n].valueReference for n in names if self.variables[n].type == t]
+            if vrs:
+                ctype = {"Real": None, "Integer": ctypes.c_int, "Boolean": ctypes.c_int}[t]
+                buf = (ctype * len(vrs))() if ctype else None
+                out.append((t, (ctypes.c_uint * len(vrs))(*vrs), len(vrs), offset, buf,
+                            getattr(self.fmu, f"fmi2{verb}{t}")))
+                offset += len(vrs)
+        return out
 
     def set_inputs(self) -> None:
-        """One batched fmi2SetReal of ``in_values``."""
-        if self._n_in:
-            self.fmu.fmi2SetReal(self.fmu.component, self._in_vr, self._n_in, self._in_buf)
+        """One batched fmi2SetReal of the Real ``in_values`` (and one per other type)."""
+        for t, vrs, n, offset, buf, call in self._in:
+            if buf is None:
+                call(self.fmu.component, vrs, n, self._in_buf)
+            else:
+                values = self.in_values[offset: offset + n]
+                buf[:] = (values != 0.0).astype(int).tolist() if t == "Boolean" else \
+                    np.rint(values).astype(int).tolist()
+                call(self.fmu.component, vrs, n, buf)
 
     def get_outputs(self) -> None:
-        """One batched fmi2GetReal into ``out_values``."""
-        if self._n_out:
-            self.fmu.fmi2GetReal(self.fmu.component, self._out_vr, self._n_out, self._out_buf)
+        """One batched fmi2GetReal into ``out_values`` (and one per other type)."""
+        for _t, vrs, n, offset, buf, call in self._out:
+            if buf is None:
+                call(self.fmu.component, vrs, n, self._out_buf)
+            else:
+                call(self.fmu.component, vrs, n, buf)
+                self.out_values[offset: offset + n] = buf[:]
 
     def set_value(self, name: str, value) -> None:
         """Set one variable of any type (parameters, scenario events)."""
@@ -330,7 +357,7 @@ class Master:
         self.options = options
         self.order = stepping_order(structure, slaves, options.order)
         descriptions = {n: s.md for n, s in slaves.items()}
-        # global vector of all real outputs
+        # global vector of all outputs (Integer and Boolean values as doubles)
         self.columns: list[str] = []
         self.slices: dict[str, slice] = {}
         for n in self.order:
@@ -347,6 +374,8 @@ class Master:
         self.routes: dict[str, _Route] = {}
         for n, entries in per_slave.items():
             slaves[n].bind([e[0] for e in entries])
+            by_input = {e[0]: e for e in entries}
+            entries = [by_input[name] for name in slaves[n].inputs]  # bind orders them by type
             k = len(entries)
             self.routes[n] = _Route(np.array([e[1] for e in entries], dtype=int),
                                     np.array([e[2] for e in entries]),

@@ -149,8 +149,8 @@ class ScenarioRunner:
         reason = ssp.out_of_range(v, e.value)
         if reason:
             raise ScenarioError(f"{where}: {reason}")
-        if connected and v.type != "Real":
-            raise ScenarioError(f"{where}: only Real connected inputs can be held")
+        if connected and v.type not in ("Real", "Integer", "Boolean"):
+            raise ScenarioError(f"{where}: a connected {v.type} input cannot be held")
 
     def apply(self, t: float, step: float) -> None:
         """Apply the events due at communication point t (within half a step)."""

@@ -515,8 +515,12 @@ def check(structure: SystemStructure, descriptions: dict) -> None:
         dst = variables[c.end[0]][c.end[1]]
         if src.type != dst.type:
             raise SystemStructureError(f"{where}: {src.type} output to {dst.type} input")
-        if src.type != "Real":
-            raise SystemStructureError(f"{where}: only Real connections are supported")
+        if src.type not in ("Real", "Integer", "Boolean"):
+            raise SystemStructureError(f"{where}: {src.type} connections are not supported "
+                                       "(Real, Integer, Boolean are)")
+        if src.type != "Real" and (c.factor, c.offset) != (1.0, 0.0):
+            raise SystemStructureError(f"{where}: a linear transformation applies to Real "
+                                       "connections only")
         if src.unit and dst.unit and src.unit != dst.unit:
             convert(1.0, src.unit, dst.unit, units, where)
         if c.end in drivers:

@@ -26,6 +26,20 @@ def lag_system(tmp_path_factory) -> Path:
     return folder / "two_lags.ssd"
 
 
+@pytest.fixture(scope="module")
+def discrete_system(tmp_path_factory) -> Path:
+    """discrete.ssd beside resources/counter.fmu and resources/probe.fmu (plain pythonfmu)."""
+    from pythonfmu.builder import FmuBuilder
+
+    folder = tmp_path_factory.mktemp("discrete")
+    for name in ("counter", "probe"):
+        built = FmuBuilder.build_FMU(FIXTURES / f"{name}_fmu.py", dest=folder / "build")
+        (folder / "resources").mkdir(exist_ok=True)
+        shutil.move(built, folder / "resources" / f"{name}.fmu")
+    shutil.copy(FIXTURES / "discrete.ssd", folder / "discrete.ssd")
+    return folder / "discrete.ssd"
+
+
 def exact(t: float) -> np.ndarray:
     """Closed-form state of the coupled lags at t, from x(0) = 1, z(0) = 0."""
     w, v = np.linalg.eig(SYSTEM)
@@ -118,3 +132,32 @@ def test_step_order_puts_direct_feedthrough_sources_first(lag_system):
     finally:
         for s in slaves.values():
             s.close()
+
+
+@pytest.mark.parametrize("algorithm, lag", [("gauss-seidel", 0), ("jacobi", 1)])
+def test_integer_and_boolean_connections_carry_their_values(discrete_system, algorithm, lag):
+    """A counter's Integer and Boolean outputs reach the probe's inputs as the numbers they are
+    (after the counter's step with Gauss-Seidel, one step late with Jacobi), next to a Real
+    connection with a linear transformation; the Integer output is recorded as a column."""
+    r = run(discrete_system, algorithm, 0.01, stop=0.1)
+    k = np.arange(len(r["time"]))
+    assert np.array_equal(r["counter.ticks"], k)
+    assert np.array_equal(r["counter.odd"], k % 2)
+    seen = np.maximum(k - lag, 0)[1:]
+    assert np.array_equal(r["probe.count_seen"][1:], seen)
+    assert np.array_equal(r["probe.flag_seen"][1:], seen % 2)
+    assert np.array_equal(r["probe.twice"][1:], 2 * seen)
+    assert np.allclose(r["probe.scaled"][1:], (0.5 * seen + 1.0) * seen)  # gain = 0.5 level + 1
+
+
+def test_a_connected_boolean_input_can_be_held_and_released(discrete_system):
+    """hold probe.flag = true from 0.045 s, release at 0.075 s: the probe sees true in between
+    whatever the counter says, and the counter's value again after."""
+    events = [scenario.Event(0.045, "probe", "flag", "hold", True),
+              scenario.Event(0.075, "probe", "flag", "release", None)]
+    r = run(discrete_system, "gauss-seidel", 0.01, stop=0.1, events=events)
+    t, k = r["time"], np.arange(len(r["time"]))
+    held = (t > 0.045) & (t < 0.075 + 1e-9)
+    assert np.array_equal(r["probe.flag_seen"][held], np.ones(held.sum()))
+    free = (t > 0.0) & ~held
+    assert np.array_equal(r["probe.flag_seen"][free], k[free] % 2)
