@@ -466,6 +466,16 @@ def check(structure: SystemStructure, descriptions: dict) -> None:
     for md in descriptions.values():
         for name, u in fmu_units(md).items():
             units.setdefault(name, u)
+    once: dict[str, str] = {}  # guid -> first component of an FMU that allows one instance
+    for comp in structure.components.values():
+        md = descriptions[comp.name]
+        if md.coSimulation is not None and md.coSimulation.canBeInstantiatedOnlyOncePerProcess:
+            if md.guid in once:
+                raise SystemStructureError(
+                    f"{label}:{comp.line}: components '{once[md.guid]}' and '{comp.name}' use "
+                    f"one FMU ({comp.source}) that can be instantiated only once per process "
+                    "(canBeInstantiatedOnlyOncePerProcess)")
+            once[md.guid] = comp.name
     for comp in structure.components.values():
         fmu_vars = variables[comp.name]
         for k in comp.connectors.values():

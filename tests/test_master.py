@@ -161,3 +161,19 @@ def test_a_connected_boolean_input_can_be_held_and_released(discrete_system):
     assert np.array_equal(r["probe.flag_seen"][held], np.ones(held.sum()))
     free = (t > 0.0) & ~held
     assert np.array_equal(r["probe.flag_seen"][free], k[free] % 2)
+
+
+def test_an_fmu_allowed_once_per_process_is_not_used_twice(lag_system):
+    """Both lags run one FMU; were it flagged canBeInstantiatedOnlyOncePerProcess, the check
+    names the two components instead of instantiating it twice."""
+    import fmpy
+
+    with ssp.read(lag_system) as structure:
+        mds = {n: fmpy.read_model_description(str(c.path))
+               for n, c in structure.components.items()}
+        ssp.check(structure, mds)  # as built: several instances allowed
+        for md in mds.values():
+            md.coSimulation.canBeInstantiatedOnlyOncePerProcess = True
+        with pytest.raises(ssp.SystemStructureError,
+                           match=r"components 'A' and 'B' use one FMU .*lag\.fmu.* only once"):
+            ssp.check(structure, mds)
