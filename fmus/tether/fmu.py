@@ -9,6 +9,7 @@ from ..common.fmu_base import AwesSlave
 from .model import TetherModel, TetherParams, rest_length_for_tension
 
 SHAPE_POINTS = 10  # tether positions published for plots, whatever n_nodes is
+_SHAPE_NAMES = [f"node_{i}_{axis}" for i in range(1, SHAPE_POINTS + 1) for axis in "xyz"]
 
 
 class Tether(AwesSlave):
@@ -128,10 +129,7 @@ class Tether(AwesSlave):
     def _publish_shape(self, end: np.ndarray) -> None:
         n = self.model.p.n_nodes + 1  # segments
         if n == SHAPE_POINTS + 1:  # the points are the nodes
-            for i, (x, y, z) in enumerate(self.model.pos.tolist(), start=1):
-                setattr(self, f"node_{i}_x", x)
-                setattr(self, f"node_{i}_y", y)
-                setattr(self, f"node_{i}_z", z)
+            self.__dict__.update(zip(_SHAPE_NAMES, self.model.pos.ravel().tolist(), strict=True))
             return
         if getattr(self, "_shape_n", None) != n:
             s = np.arange(1, SHAPE_POINTS + 1) * n / (SHAPE_POINTS + 1)
@@ -144,10 +142,7 @@ class Tether(AwesSlave):
         chain[-1] = end
         j = self._shape_j
         points = chain[j] + self._shape_f * (chain[j + 1] - chain[j])
-        for i, (x, y, z) in enumerate(points.tolist(), start=1):
-            setattr(self, f"node_{i}_x", x)
-            setattr(self, f"node_{i}_y", y)
-            setattr(self, f"node_{i}_z", z)
+        self.__dict__.update(zip(_SHAPE_NAMES, points.ravel().tolist(), strict=True))
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         end, vel = self._end()
