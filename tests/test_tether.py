@@ -390,3 +390,30 @@ def test_end_extrapolation_beats_zero_order_hold():
     err_extrapolated = float(np.abs(extrapolated.mean(axis=0) - exact.mean(axis=0)).max())
     err_held = float(np.abs(held.mean(axis=0) - exact.mean(axis=0)).max())
     assert err_held > 3.0 * err_extrapolated, (err_held, err_extrapolated)
+
+
+@pytest.mark.parametrize("n_nodes", [10, 4, 23])
+def test_published_shape_points_lie_on_the_chain(n_nodes):
+    """The FMU's 10 shape points: the nodes themselves when N_t = 10, else points spaced evenly
+    along the chain ground - nodes - aircraft (checked against np.interp on each axis)."""
+    from fmus.tether.fmu import SHAPE_POINTS, Tether
+
+    fmu = Tether(instance_name="t", resources=None)
+    fmu.n_nodes = n_nodes
+    fmu.aircraft_x, fmu.aircraft_y, fmu.aircraft_z = 150.0, 20.0, -120.0
+    fmu.aircraft_vy, fmu.wind_x = 30.0, 12.0
+    fmu.enter_initialization_mode()
+    fmu.exit_initialization_mode()
+    for k in range(20):  # let the chain sag and swing out of the straight line
+        fmu.do_step(0.01 * k, 0.01)
+    end = np.array([fmu.aircraft_x, fmu.aircraft_y, fmu.aircraft_z]) + 0.01 * np.array(
+        [fmu.aircraft_vx, fmu.aircraft_vy, fmu.aircraft_vz])
+    chain = np.vstack([ZERO, fmu.model.pos, end])
+    s = np.arange(1, SHAPE_POINTS + 1) * (n_nodes + 1) / (SHAPE_POINTS + 1)
+    expected = np.column_stack([np.interp(s, np.arange(n_nodes + 2), chain[:, a])
+                                for a in range(3)])
+    points = np.array([[getattr(fmu, f"node_{i}_{a}") for a in "xyz"]
+                       for i in range(1, SHAPE_POINTS + 1)])
+    assert np.allclose(points, expected, rtol=0, atol=1e-9)
+    if n_nodes == SHAPE_POINTS:
+        assert np.array_equal(points, fmu.model.pos)
