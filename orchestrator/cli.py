@@ -133,10 +133,14 @@ def report(s: dict, out_dir: Path) -> str:
         v = s.get(key)
         return "-" if v is None else fmt.format(v)
 
-    lines = [f"status {s['status']}: {s['sim_time_s']:.1f} s simulated in "
+    lines = [f"status {s['status']}: {s['sim_time_s']:.6g} s simulated in "
              f"{s['wall_time_s']:.1f} s ({f('real_time_factor')}x real time)"]
     fault = s.get("fault")
-    if fault:
+    if fault and fault["time_s"] > s["sim_time_s"]:
+        lines.append(f"fault: rudder stuck at {fault['time_s']:g} s, after the end of the run: "
+                     "not injected" + (f"; false alarm at {s['fault_detected_time_s']:.2f} s"
+                                       if s.get("false_alarm") else ""))
+    elif fault:
         det = s.get("fault_detected_time_s")
         lines.append(f"fault: rudder stuck at {fault['value']:g} deg at {fault['time_s']:g} s; "
                      + (f"detected at {det:.2f} s ({s['detection_delay_s']:.2f} s later)"
@@ -144,20 +148,23 @@ def report(s: dict, out_dir: Path) -> str:
                      + f"; AFTC {'on' if s['aftc_enabled'] else 'off'}")
     elif s.get("false_alarm"):
         lines.append(f"false alarm at {s['fault_detected_time_s']:.2f} s")
-    lines.append(f"loops {s.get('loops_completed')} (period {f('loop_period_s', '{:.2f}')} s), "
-                 f"radius {f('mean_radius_m')} m for R_t {f('radius_setpoint_m', '{:g}')} m "
-                 f"(rms error {f('radius_rms_error_m')} m)")
-    lines.append(f"tether force {f('mean_ground_tether_force_N', '{:.0f}')} N, reel-out "
-                 f"{f('mean_reel_out_speed_mps', '{:.2f}')} m/s, power "
-                 f"{f('mean_mechanical_power_W', '{:.0f}')} W; lowest altitude "
-                 f"{f('min_altitude_m')} m ({f('min_altitude_after_first_loop_m')} m after the "
-                 "first loop)")
+    if s.get("loops_completed") is not None:  # a system that flies loops
+        lines.append(f"loops {s.get('loops_completed')} (period "
+                     f"{f('loop_period_s', '{:.2f}')} s), radius {f('mean_radius_m')} m for R_t "
+                     f"{f('radius_setpoint_m', '{:g}')} m (rms error {f('radius_rms_error_m')} m)")
+    if s.get("mean_ground_tether_force_N") is not None or s.get("min_altitude_m") is not None:
+        lines.append(f"tether force {f('mean_ground_tether_force_N', '{:.0f}')} N, reel-out "
+                     f"{f('mean_reel_out_speed_mps', '{:.2f}')} m/s, power "
+                     f"{f('mean_mechanical_power_W', '{:.0f}')} W; lowest altitude "
+                     f"{f('min_altitude_m')} m ({f('min_altitude_after_first_loop_m')} m after "
+                     "the first loop)")
     if s.get("ground_contact_time_s") is not None:
         lines.append(f"ground contact at {s['ground_contact_time_s']:.2f} s")
     if "avg_distance_to_reference_m" in s:
         lines.append(f"distance to the reference: {s['avg_distance_to_reference_m']:.1f} m "
                      f"average, {s['max_distance_to_reference_m']:.1f} m max")
-    lines.append(f"results in {out_dir}/ (results.csv, summary.json, plots)")
+    plots = ", plots" if any(Path(out_dir).glob("*.png")) else ""
+    lines.append(f"results in {out_dir}/ (results.csv, summary.json{plots})")
     return "\n".join(lines)
 
 

@@ -51,7 +51,9 @@ def inspect_path(path: Path) -> str:
         for c in s.connections:
             unit = next((v.unit for v in mds[c.start[0]].modelVariables
                          if v.name == c.start[1]), None) or ""
-            out.append(f"  {'.'.join(c.start):28s} -> {'.'.join(c.end):30s} {unit}")
+            scaled = "" if (c.factor, c.offset) == (1.0, 0.0) else (
+                f"  (x {c.factor:g} {'+' if c.offset >= 0 else '-'} {abs(c.offset):g})")
+            out.append(f"  {'.'.join(c.start):28s} -> {'.'.join(c.end):30s} {unit}{scaled}")
         out += ["", "parameters (SI units of the FMUs; origin):"]
         for name, c in s.components.items():
             units = {v.name: v.unit for v in mds[name].modelVariables}

@@ -293,3 +293,26 @@ def test_scenario_file_events_and_command_line_fault(built, tmp_path):
     assert rudder == pytest.approx(3.0 * 3.141592653589793 / 180, rel=1e-12)
     assert [e["variable"] for e in r.summary["scenario"]] == ["aircraft.rudder_stuck_angle",
                                                                "aircraft.rudder_stuck"]
+
+
+def test_the_report_says_what_the_run_did(tmp_path):
+    """A fault after the end is 'not injected' (not 'not detected'); a system that flies no
+    loops gets no loop or tether line; plots are named only when the folder has them."""
+    from orchestrator.cli import report
+
+    base = {"status": "completed", "sim_time_s": 20.0, "wall_time_s": 2.0,
+            "real_time_factor": 10.0, "aftc_enabled": True, "false_alarm": False,
+            "fault": {"type": "rudder-stuck", "time_s": 35.0, "value": 0.0},
+            "fault_detected_time_s": None, "detection_delay_s": None}
+    text = report(base, tmp_path)
+    assert "rudder stuck at 35 s, after the end of the run: not injected" in text
+    assert "not detected" not in text and "loops" not in text and "tether force" not in text
+    assert text.endswith("(results.csv, summary.json)")
+    (tmp_path / "altitude.png").write_bytes(b"")
+    flown = {**base, "sim_time_s": 70.0, "fault_detected_time_s": 35.66,
+             "detection_delay_s": 0.66, "loops_completed": 1, "loop_period_s": 11.77,
+             "mean_ground_tether_force_N": 738.0, "min_altitude_m": 47.0}
+    text = report(flown, tmp_path)
+    assert "detected at 35.66 s (0.66 s later); AFTC on" in text
+    assert "loops 1 (period 11.77 s)" in text and "tether force 738 N" in text
+    assert text.endswith("(results.csv, summary.json, plots)")
