@@ -24,7 +24,7 @@ import numpy as np
 
 from .cli import add_replace_option, add_set_option, positive
 from .parallel import check_environment, dask_client, environment, run_one, system_archive
-from .ssp import parse_replacements
+from .ssp import content_digest, parse_replacements
 from .summary import distance_to_reference
 
 FIELDS = ["run", "wind_mps", "seed", "fault_time_s", "fault_phase_deg", "fault_position",
@@ -201,11 +201,16 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
     settings = {"seed": seed, "wind_min": wind_min, "wind_max": wind_max,
                 "stop_time": stop_time, "fault_after": fault_after, "no_aftc_too": no_aftc_too,
                 "system": system, "overrides": list(overrides),
-                "fault_value_max": fault_value_max}
+                "fault_value_max": fault_value_max, "system_digest": content_digest(archive)}
     settings_file = out / "campaign.json"
     if settings_file.exists() and table.exists():
         before = {"system": [], "overrides": [], "fault_value_max": 0.0,
+                  "system_digest": settings["system_digest"],  # not recorded before 0.1.0
                   **json.loads(settings_file.read_text())}
+        if before["system_digest"] != settings["system_digest"]:
+            raise UsageError(f"{out}: its rows were computed with another system (digest "
+                             f"{before['system_digest']}, now {settings['system_digest']}: the "
+                             "FMUs, parameter sets or structure changed); use another --out")
         if before != settings:
             raise UsageError(f"{out}: holds a campaign with other settings {before}; use "
                              "another --out")

@@ -24,6 +24,7 @@ import numpy as np
 
 from .cli import add_replace_option, add_set_option, positive
 from .parallel import TRAJECTORY, dask_client, environment, run_one, system_archive
+from .ssp import content_digest
 from .summary import distance_to_reference
 
 POINTS = (("I", "bottom", math.pi), ("II", "ascending", 1.5 * math.pi), ("III", "top", 0.0),
@@ -208,6 +209,7 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
         errata.append(entry)
     summary = project["summary"]
     tables = {"wind_mps": wind, "seed": seed, "overrides": list(overrides),
+              "system_digest": content_digest(archive),
               "loop_period_s": summary["loop_period_s"], "fault_points_s": points["project"],
               "no_failure": {k: summary[k] for k in (
                   "false_alarm", "max_residual_filtered_before_fault", "loops_completed",

@@ -325,6 +325,32 @@ def bundle(path: str | os.PathLike, fmu_dirs: list[Path] | None = None,
     return buf.getvalue()
 
 
+def content_digest(archive: bytes) -> str:
+    """A digest of what an .ssp archive runs: every member's name and content, FMUs opened
+    member by member, without the build stamps of their model descriptions (guid,
+    generationDateAndTime), so rebuilding unchanged code keeps it and any change to code, data,
+    parameter sets or structure changes it."""
+    import hashlib
+    import re
+
+    h = hashlib.sha256()
+
+    def walk(zf: zipfile.ZipFile, prefix: str) -> None:
+        for name in sorted(zf.namelist()):
+            content = zf.read(name)
+            if name.lower().endswith(".fmu"):
+                with zipfile.ZipFile(io.BytesIO(content)) as inner:
+                    walk(inner, f"{prefix}{name}!/")
+                continue
+            if name == "modelDescription.xml":
+                content = re.sub(rb'\s(generationDateAndTime|guid)="[^"]*"', b"", content)
+            h.update(f"{prefix}{name}".encode() + b"\0" + hashlib.sha256(content).digest())
+
+    with zipfile.ZipFile(io.BytesIO(archive)) as zf:
+        walk(zf, "")
+    return h.hexdigest()[:16]
+
+
 def _structure(root, label: str, files: _Files, replacements: dict[str, Path]) -> SystemStructure:
     units = {u.get("name"): unit_from_element(u) for u in root.findall("ssd:Units/ssc:Unit", NS)}
     system = root.find("ssd:System", NS)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 import shutil
+import time
 import zipfile
 from pathlib import Path
 
@@ -180,6 +181,37 @@ def test_a_bundle_is_one_archive_with_the_replaced_fmu_and_every_parameter_set(
             n: {k: p.value for k, p in c.parameters.items()}
             for n, c in reference.components.items()}
         assert len(bundled.connections) == len(reference.connections)
+
+
+def test_the_content_digest_follows_what_runs_not_when_it_was_packed(built, ideal_winch,
+                                                                    tmp_path):
+    """Two bundles of one system (zip times differ) and a rebuilt FMU (new guid and build time)
+    digest alike; a changed parameter value or a replaced FMU does not."""
+    source = SSP_SOURCE / "SystemStructure.ssd"
+    first = ssp.bundle(source, [BUILD_DIR / "fmus"])
+    time.sleep(1.1)  # zip stamps have a resolution of 2 s; make them differ
+    second = ssp.bundle(source, [BUILD_DIR / "fmus"])
+    assert ssp.content_digest(first) == ssp.content_digest(second)
+    rebuilt = tmp_path / "winch.fmu"
+    with zipfile.ZipFile(BUILD_DIR / "fmus" / "winch.fmu") as src, \
+            zipfile.ZipFile(rebuilt, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                data = re.sub(rb'guid="[^"]*"', b'guid="{00000000-1111-2222-3333-444444444444}"',
+                              data)
+                data = re.sub(rb'generationDateAndTime="[^"]*"',
+                              b'generationDateAndTime="2030-01-01T00:00:00Z"', data)
+            dst.writestr(item.filename, data)
+    assert ssp.content_digest(ssp.bundle(source, [BUILD_DIR / "fmus"], {"winch": rebuilt})) \
+        == ssp.content_digest(first)
+    assert ssp.content_digest(ssp.bundle(source, [BUILD_DIR / "fmus"],
+                                         {"winch": ideal_winch})) != ssp.content_digest(first)
+    changed = _mutated(tmp_path / "edited", lambda t: t)
+    ssv = changed.parent / "parameters" / "winch.ssv"
+    ssv.write_text(ssv.read_text().replace('value="0.16"', 'value="0.2"'))
+    assert ssp.content_digest(ssp.bundle(changed, [BUILD_DIR / "fmus"])) != \
+        ssp.content_digest(first)
 
 
 @pytest.mark.parametrize("item, message", [

@@ -316,3 +316,19 @@ def test_a_worker_with_other_code_or_packages_is_refused():
     parallel.check_environment(None)
     with pytest.raises(RuntimeError, match=r"worker process \d+ runs numpy .*, the study 0.0"):
         parallel.check_environment({**here, "numpy": "0.0"})
+
+
+def test_a_campaign_does_not_resume_on_another_system(built, tmp_path):
+    """A campaign folder whose rows were computed with another system (its recorded digest
+    differs: FMUs, parameter sets or structure changed): refused before any work."""
+    from orchestrator.campaign import FIELDS
+    from orchestrator.simulation import UsageError
+
+    out = tmp_path / "c"
+    out.mkdir()
+    (out / "campaign.json").write_text(json.dumps({"seed": 2026, "system_digest": "0" * 16}))
+    (out / "campaign.csv").write_text(",".join(FIELDS) + "\n")
+    with pytest.raises(UsageError, match=r"computed with another system \(digest 0{16}, now "
+                                         r"[0-9a-f]{16}: the FMUs, parameter sets or structure"):
+        run_campaign(out, 1, progress=False)
+    assert json.loads((out / "campaign.json").read_text())["system_digest"] == "0" * 16
