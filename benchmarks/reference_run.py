@@ -35,7 +35,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
-    simulate(stop_time=1.0, plots=False, progress=False, keep_files=False)  # build, warm up
+    from orchestrator.simulation import RunOptions, resolve_structure
+
+    resolve_structure(RunOptions())  # build first if the FMUs are stale
+    cold = _Clock()
+    t0 = time.perf_counter()
+    simulate(stop_time=1.0, plots=False, progress=False, keep_files=False, observers=[cold])
+    cold_setup = cold.first - t0  # the first run of a process reads the rotor tables
     rows = []
     for _ in range(args.repeat):
         clock = _Clock()
@@ -52,7 +58,8 @@ def main() -> None:
     print(f"reference run: 70 s simulated, median of {args.repeat} runs")
     print(f"  wall time         {med['total']:6.2f} s   real-time factor {med['rtf']:5.1f}x "
           f"(target >= 10x)")
-    print(f"  set-up and init   {med['setup']:6.2f} s")
+    print(f"  set-up and init   {med['setup']:6.2f} s   (first run in a process: "
+          f"{cold_setup:.2f} s)")
     print(f"  stepping          {med['stepping']:6.2f} s   "
           f"({7000 / med['stepping']:.0f} steps/s)")
     names = [k for k in rows[0] if k not in ("total", "setup", "stepping", "master", "rtf")]
