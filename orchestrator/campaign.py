@@ -292,6 +292,13 @@ def summarize_campaign(rows: list[dict], wind_min: float, wind_max: float,
                           **{k: _stats(_num(inside, k)) for k in figures[:3]}})
         return table
 
+    order = np.argsort(-np.nan_to_num(_num(ok, "max_distance_m"), nan=-np.inf), kind="stable")
+    out["largest_max_distance"] = [  # the rows to look at first, with the command to replay
+        {k: ok[i].get(k) for k in ("run", "wind_mps", "fault_position", "fault_value_deg",
+                                   "max_distance_m", "ground_contact_time_s", "replay_fault")}
+        for i in order[:5]]
+    out["not_completed"] = [{"run": r.get("run"), "status": r.get("status")}
+                            for r in rows if r.get("status") != "completed"][:20]
     out["by_wind"] = binned(_num(ok, "wind_mps"), wind_min, wind_max, "wind_mps")
     if fault_value_max > 0:
         out["by_fault_value"] = binned(np.abs(_num(ok, "fault_value_deg")), 0.0,
@@ -300,23 +307,37 @@ def summarize_campaign(rows: list[dict], wind_min: float, wind_max: float,
 
 
 class _Bar:
-    def __init__(self, total: int, enabled: bool):
+    """Progress on stderr: a bar on a terminal; in a log (a batch job, say) one line per 5 % of
+    the rows, with the time so far and an estimate of the time left."""
+
+    def __init__(self, total: int, enabled: bool, stream=None):
+        self.stream = stream or sys.stderr
         self.total, self.n = total, 0
-        self.enabled = enabled and sys.stderr.isatty() and total > 0
+        self.enabled = enabled and total > 0
+        self.tty = self.stream.isatty()
+        self.every = max(1, math.ceil(total / 20))
         self.t0 = time.perf_counter()
-        self.step(0)
+        if self.tty:
+            self.step(0)
 
     def step(self, k: int = 1) -> None:
         self.n += k
-        if self.enabled:
+        if not self.enabled:
+            return
+        elapsed = time.perf_counter() - self.t0
+        if self.tty:
             frac = self.n / self.total
-            sys.stderr.write(f"\r[{'#' * int(30 * frac):30s}] {self.n}/{self.total} runs "
-                             f"({time.perf_counter() - self.t0:.0f} s)")
-            sys.stderr.flush()
+            self.stream.write(f"\r[{'#' * int(30 * frac):30s}] {self.n}/{self.total} runs "
+                              f"({elapsed:.0f} s)")
+        elif self.n % self.every == 0 or self.n == self.total:
+            left = elapsed / self.n * (self.total - self.n)
+            self.stream.write(f"campaign: {self.n}/{self.total} rows in {elapsed:.0f} s, about "
+                              f"{left:.0f} s left\n")
+        self.stream.flush()
 
     def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
+        if self.enabled and self.tty:
+            self.stream.write("\n")
 
 
 def _num(rows, key):

@@ -212,6 +212,9 @@ def test_campaign_summary_statistics_on_known_rows():
     assert s["by_wind"][2]["max_distance_m"]["max"] == 40.0
     assert s["no_aftc_max_distance_m"] is None
     assert "by_fault_value" not in s
+    assert [r["max_distance_m"] for r in s["largest_max_distance"]] == ["40.0", "30.0", "20.0",
+                                                                        "10.0"]
+    assert s["not_completed"] == [{"run": None, "status": "fault run failed: x"}]
     for r, angle in zip(rows, ("-1", "2.5", "-5.5", "6", "0"), strict=True):
         r["fault_value_deg"] = angle
     rows[3]["ground_contact_time_s"] = "61.2"
@@ -332,3 +335,24 @@ def test_a_campaign_does_not_resume_on_another_system(built, tmp_path):
                                          r"[0-9a-f]{16}: the FMUs, parameter sets or structure"):
         run_campaign(out, 1, progress=False)
     assert json.loads((out / "campaign.json").read_text())["system_digest"] == "0" * 16
+
+
+def test_progress_in_a_log_is_one_line_per_twentieth():
+    """Not a terminal (a batch job's log): a line every 5 % of the rows and at the end, each
+    with the rows done, the time so far and an estimate of the time left; nothing else."""
+    import io
+
+    from orchestrator.campaign import _Bar
+
+    log = io.StringIO()
+    bar = _Bar(40, enabled=True, stream=log)
+    for _ in range(40):
+        bar.step()
+    bar.close()
+    lines = log.getvalue().splitlines()
+    assert len(lines) == 20 and lines[0].startswith("campaign: 2/40 rows in ")
+    assert lines[-1].startswith("campaign: 40/40 rows in ") and lines[-1].endswith(
+        "about 0 s left")
+    quiet = io.StringIO()
+    _Bar(40, enabled=False, stream=quiet).step()
+    assert quiet.getvalue() == ""
