@@ -293,11 +293,19 @@ def summarize_campaign(rows: list[dict], wind_min: float, wind_max: float,
         return table
 
     order = np.argsort(-np.nan_to_num(_num(ok, "max_distance_m"), nan=-np.inf), kind="stable")
+    def number(v):
+        try:
+            return float(v)
+        except (TypeError, ValueError):
+            return None
+
     out["largest_max_distance"] = [  # the rows to look at first, with the command to replay
-        {k: ok[i].get(k) for k in ("run", "wind_mps", "fault_position", "fault_value_deg",
-                                   "max_distance_m", "ground_contact_time_s", "replay_fault")}
+        {"run": number(ok[i].get("run")), "fault_position": ok[i].get("fault_position"),
+         **{k: number(ok[i].get(k)) for k in ("wind_mps", "fault_value_deg", "max_distance_m",
+                                              "ground_contact_time_s")},
+         "replay_fault": ok[i].get("replay_fault")}
         for i in order[:5]]
-    out["not_completed"] = [{"run": r.get("run"), "status": r.get("status")}
+    out["not_completed"] = [{"run": number(r.get("run")), "status": r.get("status")}
                             for r in rows if r.get("status") != "completed"][:20]
     out["by_wind"] = binned(_num(ok, "wind_mps"), wind_min, wind_max, "wind_mps")
     if fault_value_max > 0:

@@ -212,8 +212,8 @@ def test_campaign_summary_statistics_on_known_rows():
     assert s["by_wind"][2]["max_distance_m"]["max"] == 40.0
     assert s["no_aftc_max_distance_m"] is None
     assert "by_fault_value" not in s
-    assert [r["max_distance_m"] for r in s["largest_max_distance"]] == ["40.0", "30.0", "20.0",
-                                                                        "10.0"]
+    assert [r["max_distance_m"] for r in s["largest_max_distance"]] == [40.0, 30.0, 20.0, 10.0]
+    assert s["largest_max_distance"][0]["wind_mps"] == 14.0
     assert s["not_completed"] == [{"run": None, "status": "fault run failed: x"}]
     for r, angle in zip(rows, ("-1", "2.5", "-5.5", "6", "0"), strict=True):
         r["fault_value_deg"] = angle
