@@ -300,12 +300,12 @@ def summarize_campaign(rows: list[dict], wind_min: float, wind_max: float,
             return None
 
     out["largest_max_distance"] = [  # the rows to look at first, with the command to replay
-        {"run": number(ok[i].get("run")), "fault_position": ok[i].get("fault_position"),
+        {"run": _run_id(ok[i]), "fault_position": ok[i].get("fault_position"),
          **{k: number(ok[i].get(k)) for k in ("wind_mps", "fault_value_deg", "max_distance_m",
                                               "ground_contact_time_s")},
          "replay_fault": ok[i].get("replay_fault")}
         for i in order[:5]]
-    out["not_completed"] = [{"run": number(r.get("run")), "status": r.get("status")}
+    out["not_completed"] = [{"run": _run_id(r), "status": r.get("status")}
                             for r in rows if r.get("status") != "completed"][:20]
     out["by_wind"] = binned(_num(ok, "wind_mps"), wind_min, wind_max, "wind_mps")
     if fault_value_max > 0:
@@ -346,6 +346,10 @@ class _Bar:
     def close(self) -> None:
         if self.enabled and self.tty:
             self.stream.write("\n")
+
+
+def _run_id(row: dict) -> int | None:
+    return int(row["run"]) if str(row.get("run", "")).strip() else None
 
 
 def _num(rows, key):
