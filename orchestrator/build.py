@@ -135,7 +135,72 @@ def build_fmu(spec: FmuSpec, dest: Path, cache_dir: Path | None = None,
             FmuBuilder.build_FMU(entry, dest=target, project_files=[pkg])
         finally:
             _forget(entry, alias)
+        _document(target, source / spec.package, spec.rotor_tables)
     return target
+
+
+def _document(fmu: Path, package: Path, aero: bool) -> None:
+    """Add documentation/index.html (FMI 2.0 section 2.3) to a built FMU, for the tools it is
+    exported to: what it simulates (the docstrings of its physics modules, with the paper's
+    equation numbers), its notes on data, what it needs to run, and every variable of its model
+    description. Deterministic: no build stamp, so unchanged code documents alike."""
+    import ast
+    import html
+
+    import fmpy
+
+    from . import __version__
+
+    md = fmpy.read_model_description(str(fmu), validate=False)
+    modules = [m for m in sorted(package.glob("*.py")) if m.name != "__init__.py"]
+    shared = set()  # the shared physics its modules import (common/<name>.py)
+    for module in modules:
+        for node in ast.walk(ast.parse(module.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 2 and node.module:
+                if node.module == "common":
+                    shared.update(a.name for a in node.names)
+                elif node.module.startswith("common."):
+                    shared.add(node.module.split(".")[1])
+    modules += [package.parent / "common" / f"{name}.py" for name in sorted(shared)
+                if name not in ("fmu_base", "parameters")]  # FMI plumbing, not physics
+    sections = []
+    for module in modules:
+        doc = ast.get_docstring(ast.parse(module.read_text()))
+        if doc:
+            sections.append((f"{module.parent.name}/{module.name}", doc))
+    notes = sorted(package.glob("*.md"))
+    if aero:
+        notes.append(package.parent / "common" / "data" / "aero_default.md")
+    for note in notes:
+        sections.append((note.name, note.read_text()))
+    rows = "\n".join(
+        "<tr>" + "".join(f"<td>{html.escape(str(x))}</td>" for x in (
+            v.name, v.causality, v.variability or "", v.type, v.unit or "",
+            "" if v.start is None else v.start, "" if getattr(v, "min", None) is None else v.min,
+            "" if getattr(v, "max", None) is None else v.max, v.description or "")) + "</tr>"
+        for v in md.modelVariables)
+    body = "\n".join(f"<h2>{html.escape(title)}</h2>\n<pre>{html.escape(text)}</pre>"
+                     for title, text in sections)
+    page = f"""<!DOCTYPE html>
+<html><head><meta charset="utf-8"><title>{html.escape(md.modelName)}</title></head><body>
+<h1>{html.escape(md.description or md.modelName)}</h1>
+<p>FMI 2.0 co-simulation FMU of awes-cosim {__version__}, made with {html.escape(
+        md.generationTool or "")}. It runs CPython inside the host: the target needs Python 3.11
+with numpy (the FMU bundles its own code, pythonfmu and data). Equation numbers refer to the
+paper <i>Fault Tolerant Flight Control for the Traction Phase of Pumping Airborne Wind Energy
+Systems</i>. Parameters outside their min/max make fmi2EnterInitializationMode fail with a
+message naming them.</p>
+{body}
+<h2>Variables</h2>
+<table border="1" cellspacing="0" cellpadding="3">
+<tr><th>name</th><th>causality</th><th>variability</th><th>type</th><th>unit</th><th>start</th>
+<th>min</th><th>max</th><th>description</th></tr>
+{rows}
+</table>
+</body></html>
+"""
+    with zipfile.ZipFile(fmu, "a", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("documentation/index.html", page)
 
 
 def _forget(entry: Path, alias: str) -> None:

@@ -80,6 +80,28 @@ def test_an_fmu_rejects_an_out_of_range_parameter_in_any_tool(built, tmp_path):
 
 
 @pytest.mark.parametrize("name", NAMES)
+def test_each_fmu_documents_itself_for_other_tools(built, name):
+    """documentation/index.html (FMI 2.0 section 2.3): the docstring of the FMU's module, the
+    shared physics it imports, and a row for every variable of its model description."""
+    import ast
+    import html
+    import zipfile
+
+    fmu = built[f"fmu:{name}"]
+    with zipfile.ZipFile(fmu) as zf:
+        page = zf.read("documentation/index.html").decode()
+    md = fmpy.read_model_description(str(fmu))
+    for v in md.modelVariables:
+        assert f"<tr><td>{html.escape(v.name)}</td><td>{v.causality}</td>" in page, v.name
+    source = build.FMU_SOURCE / name / "fmu.py"
+    first = ast.get_docstring(ast.parse(source.read_text())).splitlines()[0]
+    assert html.escape(first) in page
+    if name in ("aircraft", "controller"):
+        assert "<h2>common/rotor.py</h2>" in page and "<h2>aero_default.md</h2>" in page
+    assert "Python 3.11" in page and "numpy" in page
+
+
+@pytest.mark.parametrize("name", NAMES)
 def test_each_fmu_simulates_alone(built, name):
     """fmpy.simulate_fmu runs each FMU for 2 s with its default inputs and parameters."""
     res = fmpy.simulate_fmu(str(built[f"fmu:{name}"]), stop_time=2.0, step_size=0.01,
