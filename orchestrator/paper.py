@@ -179,7 +179,14 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
                                                           fault_time=points[k][name], aftc=aftc)
         log("fault points: " + ", ".join(f"{n} {t:.2f} s" for n, t in points["project"].items()))
         log(f"{len(jobs)} fault runs on {'the cluster' if scheduler else f'{workers} workers'}")
-        done = {key: f.result() for key, f in jobs.items()}
+        from dask.distributed import as_completed
+
+        keys = {f: key for key, f in jobs.items()}
+        done, t0 = {}, time.perf_counter()
+        for f in as_completed(list(jobs.values())):
+            done[keys[f]] = f.result()
+            if len(done) % max(1, len(jobs) // 4) == 0 and len(done) < len(jobs):
+                log(f"  {len(done)}/{len(jobs)} fault runs done ({time.perf_counter() - t0:.0f} s)")
 
     def rows(k: str, settings=(False, True)) -> list[dict]:
         ref = refs[k]
