@@ -205,7 +205,7 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
     settings_file = out / "campaign.json"
     if settings_file.exists() and table.exists():
         before = {"system": [], "overrides": [], "fault_value_max": 0.0,
-                  "system_digest": settings["system_digest"],  # not recorded before 0.1.0
+                  "system_digest": settings["system_digest"],  # older folders lack it
                   **json.loads(settings_file.read_text())}
         if before["system_digest"] != settings["system_digest"]:
             raise UsageError(f"{out}: its rows were computed with another system (digest "
@@ -293,16 +293,10 @@ def summarize_campaign(rows: list[dict], wind_min: float, wind_max: float,
         return table
 
     order = np.argsort(-np.nan_to_num(_num(ok, "max_distance_m"), nan=-np.inf), kind="stable")
-    def number(v):
-        try:
-            return float(v)
-        except (TypeError, ValueError):
-            return None
-
     out["largest_max_distance"] = [  # the rows to look at first, with the command to replay
         {"run": _run_id(ok[i]), "fault_position": ok[i].get("fault_position"),
-         **{k: number(ok[i].get(k)) for k in ("wind_mps", "fault_value_deg", "max_distance_m",
-                                              "ground_contact_time_s")},
+         **{k: _number(ok[i].get(k)) for k in ("wind_mps", "fault_value_deg", "max_distance_m",
+                                               "ground_contact_time_s")},
          "replay_fault": ok[i].get("replay_fault")}
         for i in order[:5]]
     out["not_completed"] = [{"run": _run_id(r), "status": r.get("status")}
@@ -346,6 +340,13 @@ class _Bar:
     def close(self) -> None:
         if self.enabled and self.tty:
             self.stream.write("\n")
+
+
+def _number(v) -> float | None:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return None
 
 
 def _run_id(row: dict) -> int | None:

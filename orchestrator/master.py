@@ -45,7 +45,7 @@ from . import ssp
 from .scratch import mkdtemp
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
-DISCRETE_ORDER = ("Real", "Integer", "Boolean")  # types a connection may carry, in buffer order
+CONNECTABLE_TYPES = ("Real", "Integer", "Boolean")  # types a connection may carry, in buffer order
 _STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
 
 
@@ -190,7 +190,7 @@ class Slave:
                              instanceName=self.instance_name)
         self.instantiated = False
         # every Real, Integer and Boolean output, Reals first (values travel as doubles)
-        self.outputs: list[str] = [v.name for t in DISCRETE_ORDER for v in self.md.modelVariables
+        self.outputs: list[str] = [v.name for t in CONNECTABLE_TYPES for v in self.md.modelVariables
                                    if v.causality == "output" and v.type == t]
         self.inputs: list[str] = []
         self.wall = 0.0  # seconds spent in this FMU's calls
@@ -213,7 +213,7 @@ class Slave:
         ``in_values`` and ``out_values`` hold every value as a double, Reals first; Integer and
         Boolean values go through their own typed buffers (one batched call per type).
         """
-        self.inputs = sorted(inputs, key=lambda n: DISCRETE_ORDER.index(self.variables[n].type))
+        self.inputs = sorted(inputs, key=lambda n: CONNECTABLE_TYPES.index(self.variables[n].type))
         self._in = self._batches(self.inputs, "Set")
         self._out = self._batches(self.outputs, "Get")
         self._in_buf = (ctypes.c_double * max(1, len(self.inputs)))()
@@ -225,7 +225,7 @@ class Slave:
         """(type, value references, count, offset, typed buffer or None, fmi2 function) for each
         type present in ``names`` (ordered by type)."""
         out, offset = [], 0
-        for t in DISCRETE_ORDER:
+        for t in CONNECTABLE_TYPES:
             vrs = [self.variables[n].valueReference for n in names if self.variables[n].type == t]
             if vrs:
                 ctype = {"Real": None, "Integer": ctypes.c_int, "Boolean": ctypes.c_int}[t]
