@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import add_replace_option, add_set_option, positive
+from .cli import add_study_options, positive
 from .parallel import check_environment, dask_client, environment, run_one, system_archive
 from .ssp import content_digest, parse_replacements
 from .summary import distance_to_reference
@@ -429,10 +429,7 @@ def add_parser(sub) -> None:
     p.add_argument("--fault-value-max", type=float, default=0.0, metavar="DEG",
                    help="the rudder sticks at an angle drawn uniform in +/-DEG (default 0: "
                         "stuck at 0 deg, the paper's fault)")
-    add_set_option(p, "every run of the campaign")
-    p.add_argument("--structure", metavar="SSP_OR_SSD",
-                   help="system to run (default: the built reference system)")
-    add_replace_option(p)
+    add_study_options(p, "every run of the campaign")
 
 
 def run_command(args) -> int:

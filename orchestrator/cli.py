@@ -42,6 +42,14 @@ def add_set_option(p: argparse.ArgumentParser, scope: str = "the run") -> None:
                         "unit, e.g. controller.elevator_trim=-4deg")
 
 
+def add_study_options(p: argparse.ArgumentParser, scope: str) -> None:
+    """--set, --structure and --replace of the studies (paper, campaign)."""
+    add_set_option(p, scope)
+    p.add_argument("--structure", metavar="SSP_OR_SSD",
+                   help="system to run (default: the built reference system)")
+    add_replace_option(p)
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("structure", nargs="?", metavar="SSP_OR_SSD",
                    help="system structure to run (default: the built reference system)")

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import add_replace_option, add_set_option, positive
+from .cli import add_study_options, positive
 from .parallel import TRAJECTORY, dask_client, environment, run_one, system_archive
 from .ssp import content_digest
 from .summary import distance_to_reference
@@ -281,10 +281,7 @@ def add_parser(sub) -> None:
     p.add_argument("--keep-runs", action="store_true",
                    help="keep every run's results.csv, summary.json and plots under runs/ "
                         "(about 12 MB per run)")
-    add_set_option(p, "every run of the study")
-    p.add_argument("--structure", metavar="SSP_OR_SSD",
-                   help="system to run (default: the built reference system)")
-    add_replace_option(p)
+    add_study_options(p, "every run of the study")
 
 
 def run_command(args) -> int:

@@ -111,8 +111,9 @@ def system_archive(structure: str | None = None, replace: list[str] | tuple[str,
     from .simulation import RunOptions, check_options, resolve_structure
 
     path = resolve_structure(RunOptions(structure=structure))
-    check_options(path, [RunOptions(**f) for f in checks or ({},)], tuple(replace))
-    return ssp.bundle(path, [BUILD_DIR / "fmus"], ssp.parse_replacements(replace))
+    with ssp.read(path, [BUILD_DIR / "fmus"], ssp.parse_replacements(replace)) as system:
+        check_options(system, [RunOptions(**f) for f in checks or ({},)])
+        return ssp.bundle(path, [BUILD_DIR / "fmus"], structure=system)  # read once for both
 
 
 @atexit.register

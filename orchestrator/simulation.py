@@ -226,20 +226,17 @@ def assemble_parameters(structure: ssp.SystemStructure, variables: dict[str, dic
     return params
 
 
-def check_options(path: Path, options: list[RunOptions], replace: tuple[str, ...] = ()
-                  ) -> None:
+def check_options(structure: ssp.SystemStructure, options: list[RunOptions]) -> None:
     """What :func:`simulate` checks before it loads an FMU, from the model descriptions alone:
-    the structure against its FMUs (``ssp.check``) and, for each of ``options``, every parameter
-    value, binding and option (``assemble_parameters``). Raises the same one-line errors; a
-    study calls it before it starts its workers."""
-    with ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"],
-                  replacements=ssp.parse_replacements(replace)) as structure:
-        descriptions = {n: read_cosimulation_description(c.path)
-                        for n, c in structure.components.items()}
-        ssp.check(structure, descriptions)
-        variables = {n: {v.name: v for v in md.modelVariables} for n, md in descriptions.items()}
-        for opt in options:
-            assemble_parameters(structure, variables, opt)
+    the structure (as ``ssp.read`` gives it) against its FMUs (``ssp.check``) and, for each of
+    ``options``, every parameter value, binding and option (``assemble_parameters``). Raises the
+    same one-line errors; a study calls it before it starts its workers."""
+    descriptions = {n: read_cosimulation_description(c.path)
+                    for n, c in structure.components.items()}
+    ssp.check(structure, descriptions)
+    variables = {n: {v.name: v for v in md.modelVariables} for n, md in descriptions.items()}
+    for opt in options:
+        assemble_parameters(structure, variables, opt)
 
 
 def _param(params: dict, comp: str, name: str, slaves: dict[str, Slave], default=None):

@@ -285,15 +285,21 @@ def _safe_member(ref: str) -> bool:
 
 
 def bundle(path: str | os.PathLike, fmu_dirs: list[Path] | None = None,
-           replacements: dict[str, Path] | None = None) -> bytes:
+           replacements: dict[str, Path] | None = None,
+           structure: SystemStructure | None = None) -> bytes:
     """A self-contained .ssp archive (bytes) of a structure, with components replaced.
 
     The FMUs go to ``resources/<component>.fmu``, parameter sets keep their relative paths (or
     go to ``parameters/`` when theirs leaves the folder), and the .ssd's sources are rewritten to
     match. This is what travels to the workers of a campaign: one file, no shared file system.
+    ``structure``: ``path`` already read (with the replacements), by a caller that keeps it.
     """
+    import contextlib
+
     source = Path(path)
-    with read(source, fmu_dirs, replacements) as structure:
+    opened = contextlib.nullcontext(structure) if structure is not None else read(
+        source, fmu_dirs, replacements)
+    with opened as structure:
         files = _Files(source, fmu_dirs or [])
         try:
             data = (files.read("SystemStructure.ssd", str(source)) if files.archive
