@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from . import ssp
@@ -9,15 +10,22 @@ from .build import BUILD_DIR
 from .master import read_description
 
 
+def _start(v) -> str:
+    if v.start is None:
+        return ""
+    if v.type == "Real":
+        return f"{float(v.start):.6g}"
+    return str(v.start)
+
+
 def _fmu_table(md) -> list[str]:
-    lines = [f"{md.modelName} (FMI {md.fmiVersion}, {md.generationTool}): {md.description or ''}",
-             f"  {'variable':28s} {'causality':10s} {'type':8s} {'unit':7s} {'start':>12s}  "
-             f"{'range':16s} description"]
-    for v in md.modelVariables:
-        start = "" if v.start is None else str(v.start)
-        lines.append(f"  {v.name:28s} {v.causality:10s} {v.type:8s} {v.unit or '':7s} "
-                     f"{start[:12]:>12s}  {_range(v):16s} {v.description or ''}")
-    return lines
+    rows = [(v.name, v.causality, v.type, v.unit or "", _start(v), _range(v), v.description or "")
+            for v in md.modelVariables]
+    head = ("variable", "causality", "type", "unit", "start", "range", "description")
+    w = [max(len(r[i]) for r in [head, *rows]) for i in range(6)]
+    return [f"{md.modelName} (FMI {md.fmiVersion}, {md.generationTool}): {md.description or ''}"
+            ] + [f"  {r[0]:{w[0]}s}  {r[1]:{w[1]}s}  {r[2]:{w[2]}s}  {r[3]:{w[3]}s}  "
+                 f"{r[4]:>{w[4]}s}  {r[5]:{w[5]}s}  {r[6]}".rstrip() for r in [head, *rows]]
 
 
 def _range(v) -> str:
@@ -45,21 +53,25 @@ def inspect_path(path: Path) -> str:
             md = mds[name]
             n_in = sum(v.causality == "input" for v in md.modelVariables)
             n_out = sum(v.causality == "output" for v in md.modelVariables)
-            out.append(f"  {name:11s} {c.source:28s} {md.description or ''} "
-                       f"({n_in} inputs, {n_out} outputs)")
+            where = c.source if s.workdir is not None else os.path.relpath(c.path)  # .ssd: found
+            out.append(f"  {name:11s} {where:28s} {md.description or ''} "
+                       f"({n_in} input{'s' * (n_in != 1)}, {n_out} output{'s' * (n_out != 1)})")
         out += ["", "connections:"]
         for c in s.connections:
             unit = next((v.unit for v in mds[c.start[0]].modelVariables
                          if v.name == c.start[1]), None) or ""
             scaled = "" if (c.factor, c.offset) == (1.0, 0.0) else (
                 f"  (x {c.factor:g} {'+' if c.offset >= 0 else '-'} {abs(c.offset):g})")
+            if c.suppress_unit_conversion:
+                scaled += "  (no unit conversion)"
             out.append(f"  {'.'.join(c.start):28s} -> {'.'.join(c.end):30s} {unit}{scaled}")
         out += ["", "parameters (SI units of the FMUs; origin):"]
         for name, c in s.components.items():
             units = {v.name: v.unit for v in mds[name].modelVariables}
             for p in c.parameters.values():
-                out.append(f"  {name + '.' + p.name:32s} = {p.value!s:22s} "
-                           f"{units.get(p.name) or '':7s} {p.origin}")
+                value = f"{p.value:.10g}" if isinstance(p.value, float) else str(p.value)
+                out.append(f"  {name + '.' + p.name:36s} = {value:16s} "
+                           f"{units.get(p.name) or '':8s} {p.origin}")
         out += ["", "FMU variables:"]
         for name in s.components:
             out += ["  " + line for line in _fmu_table(mds[name])]

@@ -6,13 +6,15 @@ so every step does one batched ``fmi2SetReal`` of the connected inputs and one b
 :class:`Master` owns the connection graph and the algorithm; manipulators (``scenario.py``)
 change inputs at given times; observers (``observers.py``) see every step.
 
-Stepping order (Gauss-Seidel): components whose outputs feed other components' inputs *directly*
-(ModelStructure/Outputs dependencies) must be stepped after their sources; that graph fixes the
-order where it has edges, and the system structure's order (its ``order`` annotation, else the
-order of its elements) decides the rest. An output without a dependency list (FMI: "depends on
-every known") is not taken as feedthrough: co-simulation FMUs rarely declare it, and taking it
-would make every feedback loop an algebraic loop. Jacobi steps every FMU from the values at the
-start of the step.
+Stepping order (Gauss-Seidel): a component whose connected output depends *directly* on one of
+its connected inputs (ModelStructure/Outputs dependencies on inputs) is stepped before the
+components it feeds; that graph fixes the order where it has edges, and the system structure's
+order (its ``order`` annotation, else the order of its elements) decides the rest. A cycle of
+connections and direct dependencies is an algebraic loop and is refused. An output without a
+dependency list (FMI: "depends on every known") is not taken as feedthrough: co-simulation FMUs
+rarely declare it, and taking it would make every feedback loop an algebraic loop. Jacobi steps
+every FMU from the values at the start of the step. Communication points are start + k h, the
+last one the stop time itself (a shorter last step when the stop time is off the grid).
 
 Initialization: all FMUs enter initialization mode; connected values are propagated in the
 stepping order until no output changes by more than ``init_tolerance`` (relative to its size, at
@@ -24,6 +26,7 @@ from __future__ import annotations
 import atexit
 import ctypes
 import hashlib
+import math
 import re
 import shutil
 import time
@@ -189,6 +192,8 @@ class Slave:
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
                              instanceName=self.instance_name)
         self.instantiated = False
+        self.initialized = False  # after fmi2ExitInitializationMode: fmi2Terminate is allowed
+        self.failed_status: int | None = None  # fmi2Error (3) or fmi2Fatal (4) of a failed call
         # every Real, Integer and Boolean output, Reals first (values travel as doubles)
         self.outputs: list[str] = [v.name for t in CONNECTABLE_TYPES for v in self.md.modelVariables
                                    if v.causality == "output" and v.type == t]
@@ -204,7 +209,11 @@ class Slave:
     def instantiate(self) -> None:
         """fmi2Instantiate (guarding pythonfmu FMUs, see :func:`_guard_pythonfmu`)."""
         _guard_pythonfmu(self)
-        self.fmu.instantiate(callbacks=_callbacks(), loggingOn=True)
+        try:
+            self.fmu.instantiate(callbacks=_callbacks(), loggingOn=True)
+        except Exception:  # fmpy raises a bare Exception when fmi2Instantiate returns NULL
+            raise SimulationError(f"{self.name}: fmi2Instantiate failed: "
+                                  f"{self.last_error()}") from None
         self.instantiated = True
 
     def bind(self, inputs: list[str]) -> None:
@@ -289,12 +298,15 @@ class Slave:
         return "no message from the FMU"
 
     def close(self) -> None:
-        """Terminate and free the instance."""
-        if self.instantiated:
-            try:
-                self.fmu.terminate()
-            except Exception:
-                pass
+        """Terminate and free the instance, as far as the FMI 2.0 state machine allows:
+        fmi2Terminate only after initialization and without a failed call, fmi2FreeInstance
+        unless a call returned fmi2Fatal (then no further call is allowed)."""
+        if self.instantiated and self.failed_status != 4:
+            if self.initialized and self.failed_status is None:
+                try:
+                    self.fmu.terminate()
+                except Exception:
+                    pass
             try:
                 # fmi2FreeInstance only: unloading a pythonfmu library and loading it again in
                 # the same process crashes the interpreter, so libraries stay loaded
@@ -316,29 +328,74 @@ class _Route:
     once: np.ndarray = field(default=None)  # NaN where no one-step override
 
 
+def _direct_inputs(md) -> dict[str, set[str]]:
+    """Output name -> the inputs it depends on directly (ModelStructure/Outputs). A dependency
+    on a state or the time is not feedthrough; no dependency list is taken as none (see the
+    module docstring)."""
+    return {u.variable.name: {d.name for d in (u.dependencies or []) if d.causality == "input"}
+            for u in md.outputs}
+
+
+def _algebraic_loop(structure: ssp.SystemStructure, direct: dict[str, dict[str, set[str]]]
+                    ) -> list[str] | None:
+    """A cycle of connections and direct dependencies between variables, as 'comp.var' names,
+    or None: input -> output inside an FMU where the output depends on it directly, output ->
+    input along a connection."""
+    edges: dict[tuple[str, str], list[tuple[str, str]]] = {}
+    for c in structure.connections:
+        edges.setdefault(c.start, []).append(c.end)
+    for comp, outputs in direct.items():
+        for out, inputs in outputs.items():
+            for u in inputs:
+                edges.setdefault((comp, u), []).append((comp, out))
+    state: dict[tuple[str, str], int] = {}  # 1 on the current path, 2 done
+    path: list[tuple[str, str]] = []
+
+    def visit(node: tuple[str, str]) -> list[str] | None:
+        state[node] = 1
+        path.append(node)
+        for nxt in edges.get(node, ()):
+            if state.get(nxt) == 1:
+                cycle = [*path[path.index(nxt):], nxt]
+                return [".".join(v) for v in cycle]
+            if nxt not in state and (found := visit(nxt)):
+                return found
+        path.pop()
+        state[node] = 2
+        return None
+
+    for node in list(edges):
+        if node not in state and (found := visit(node)):
+            return found
+    return None
+
+
 def stepping_order(structure: ssp.SystemStructure, slaves: dict[str, Slave],
                    preferred: list[str] | None) -> list[str]:
-    """Order of a Gauss-Seidel sweep: direct-feedthrough sources first, then ``preferred``."""
+    """Order of a Gauss-Seidel sweep: a component whose connected output depends directly on one
+    of its connected inputs goes before the components it feeds; ``preferred`` decides the rest.
+    A cycle through direct dependencies (an algebraic loop) is refused, naming its variables."""
     names = list(structure.components)
     rank = {n: i for i, n in enumerate(preferred or names)}
     for n in names:
         rank.setdefault(n, len(rank))
-    feedthrough: dict[str, set[str]] = {n: set() for n in names}
+    direct = {n: _direct_inputs(slaves[n].md) for n in names}
+    loop = _algebraic_loop(structure, direct)
+    if loop:
+        raise SimulationError(f"{structure.source}: algebraic loop through direct feedthrough: "
+                              f"{' -> '.join(loop)}")
+    connected = {c.end for c in structure.connections}
+    before: dict[str, set[str]] = {n: set() for n in names}
     for c in structure.connections:
-        md = slaves[c.start[0]].md
-        out = next(u for u in md.outputs if u.variable.name == c.start[1])
-        if out.dependencies:  # the output depends directly on some inputs of its FMU
-            feedthrough[c.end[0]].add(c.start[0])
-    order, placed = [], set()
+        src = c.start[0]
+        if any((src, u) in connected for u in direct[src].get(c.start[1], ())):
+            before[c.end[0]].add(src)
+    order: list[str] = []
     while len(order) < len(names):
-        ready = [n for n in names if n not in placed and feedthrough[n] <= placed | {n}]
-        if not ready:
-            loop = sorted(n for n in names if n not in placed)
-            raise SimulationError(f"{structure.source}: algebraic loop through direct "
-                                  f"feedthrough between {', '.join(loop)}")
-        nxt = min(ready, key=rank.__getitem__)
-        order.append(nxt)
-        placed.add(nxt)
+        left = [n for n in names if n not in order]
+        ready = [n for n in left if before[n] <= set(order) | {n}]
+        # components that feed each other without an algebraic loop: the preference decides
+        order.append(min(ready or left, key=rank.__getitem__))
     return order
 
 
@@ -381,7 +438,17 @@ class Master:
                                     np.array([e[2] for e in entries]),
                                     np.array([e[3] for e in entries]),
                                     np.full(k, np.nan), np.full(k, np.nan))
+        # communication points start + k h, the last one the stop time itself: a stop time that
+        # is not a whole number of steps gets a shorter last step (within 1e-6 h it is stretched)
+        span = (options.stop_time - options.start_time) / options.step
+        self.n_steps = max(1, math.ceil(span - 1e-6))
+        self.k = 0
         self.time = options.start_time
+
+    def point(self, k: int) -> float:
+        """Communication point k: start + k h, and exactly the stop time at the last one."""
+        opt = self.options
+        return opt.stop_time if k >= self.n_steps else opt.start_time + k * opt.step
 
     # ----------------------------------------------------------------- plumbing
     def _feed(self, name: str) -> None:
@@ -408,7 +475,9 @@ class Master:
         t0 = time.perf_counter()
         try:
             return fn(*args)
-        except FMICallException:
+        except FMICallException as err:
+            if err.status >= 3:  # fmi2Error, fmi2Fatal: the instance cannot go on
+                s.failed_status = max(s.failed_status or 0, err.status)
             raise SimulationError(f"{name}: {what} failed at t = {self.time:.3f} s: "
                                   f"{s.last_error()}") from None
         finally:
@@ -468,13 +537,15 @@ class Master:
                                   f"{opt.init_max_iterations} sweeps (largest change in {worst})")
         for n in self.order:
             self._call(n, "exitInitializationMode", self.slaves[n].fmu.exitInitializationMode)
+            self.slaves[n].initialized = True
         for n in self.order:
             self._call(n, "outputs", self._collect, n)
         return sweep
 
     def step(self) -> None:
-        """Advance every FMU by one communication step."""
-        t, h = self.time, self.options.step
+        """Advance every FMU from communication point k to k + 1 (see :meth:`point`)."""
+        t, end = self.point(self.k), self.point(self.k + 1)
+        h = end - t  # exact for the last step too, so t + h is the stop time (Sterbenz)
         if self.options.algorithm == "gauss-seidel":
             for n in self.order:
                 s = self.slaves[n]
@@ -488,9 +559,15 @@ class Master:
                 self._call(n, "doStep", self.slaves[n].fmu.doStep, t, h)
             for n in self.order:
                 self._call(n, "fmi2GetReal", self._collect, n)
-        self.time = self.options.start_time + (round((t - self.options.start_time) / h) + 1) * h
+        self.k += 1
+        self.time = end
 
     def close(self) -> None:
-        """Terminate and free every FMU (safe to call more than once)."""
+        """Terminate and free every FMU (safe to call more than once). After an fmi2Fatal no
+        instance of that FMU is called again (FMI 2.0, 2.1.3)."""
+        fatal = {s.unzipdir for s in self.slaves.values() if s.failed_status == 4}
+        for s in self.slaves.values():
+            if s.unzipdir in fatal:
+                s.failed_status = 4
         for s in self.slaves.values():
             s.close()

@@ -103,6 +103,7 @@ class Connection:
     factor: float
     offset: float
     line: int
+    suppress_unit_conversion: bool = False
 
 
 @dataclass
@@ -240,6 +241,10 @@ def read(path: str | os.PathLike, fmu_dirs: list[Path] | None = None,
     source = Path(path)
     if not source.exists():
         raise SystemStructureError(f"{source}: no such file")
+    if source.suffix.lower() == ".fmu":
+        raise SystemStructureError(f"{source}: an FMU, not a system structure (.ssp or .ssd); "
+                                   "`awes-cosim inspect` describes an FMU, `--replace "
+                                   "COMPONENT=FMU` runs one in the system")
     try:
         files = _Files(source, fmu_dirs or [])
     except zipfile.BadZipFile:
@@ -414,7 +419,8 @@ def _structure(root, label: str, files: _Files, replacements: dict[str, Path]) -
         connections.append(Connection(start, end,
                                        float(lt.get("factor", 1.0)) if lt is not None else 1.0,
                                        float(lt.get("offset", 0.0)) if lt is not None else 0.0,
-                                       c.sourceline))
+                                       c.sourceline,
+                                       c.get("suppressUnitConversion") in ("true", "1")))
     exp = root.find("ssd:DefaultExperiment", NS)
     start_time, stop_time, master = 0.0, None, {}
     if exp is not None:
@@ -443,10 +449,9 @@ def _bindings(element, label: str, files: _Files, units: dict[str, Unit]) -> lis
             found.extend(_parameter_set(root, ref_label, units))
         for ps in b.findall("ssd:ParameterValues/ssv:ParameterSet", NS):
             found.extend(_parameter_set(ps, label, units))
-        prefix = b.get("prefix", "")
+        prefix = b.get("prefix", "")  # prepended to the source's names (SSP 1.0, 5.3.4)
         for p in found:
-            if prefix and p.name.startswith(prefix):
-                p.name = p.name[len(prefix):]
+            p.name = prefix + p.name
         out.extend(found)
     return out
 
@@ -563,13 +568,20 @@ def check(structure: SystemStructure, descriptions: dict) -> None:
         if src.type != "Real" and (c.factor, c.offset) != (1.0, 0.0):
             raise SystemStructureError(f"{where}: a linear transformation applies to Real "
                                        "connections only")
-        if src.unit and dst.unit and src.unit != dst.unit:
+        if src.unit and dst.unit and src.unit != dst.unit and not c.suppress_unit_conversion:
             convert(1.0, src.unit, dst.unit, units, where)
         if c.end in drivers:
             first = drivers[c.end]
             raise SystemStructureError(f"{where}: input '{'.'.join(c.end)}' is already driven "
                                        f"by {'.'.join(first.start)} (line {first.line})")
         drivers[c.end] = c
+    for comp in structure.components.values():
+        for name, p in comp.parameters.items():
+            if (comp.name, name) in drivers:
+                raise SystemStructureError(
+                    f"{p.origin}: {comp.name}.{name} is a connected input (from "
+                    f"{'.'.join(drivers[comp.name, name].start)}): the connection would "
+                    "overwrite this value")
     for comp in structure.components.values():
         for v in descriptions[comp.name].modelVariables:
             if v.causality == "input" and (comp.name, v.name) not in drivers and v.start is None \
@@ -597,8 +609,9 @@ def connection_factor(c: Connection, descriptions: dict, units: dict[str, Unit])
     src = next(v for v in descriptions[c.start[0]].modelVariables if v.name == c.start[1])
     dst = next(v for v in descriptions[c.end[0]].modelVariables if v.name == c.end[1])
     f, o = c.factor, c.offset
-    if src.unit and dst.unit and src.unit != dst.unit:
+    if src.unit and dst.unit and src.unit != dst.unit and not c.suppress_unit_conversion:
         a, b = units[src.unit], units[dst.unit]
-        # y_dst = ((a.f (f x + o) + a.o) - b.o) / b.f
-        f, o = a.factor * f / b.factor, (a.factor * o + a.offset - b.offset) / b.factor
+        # the unit conversion first, then the transformation (SSP 1.0, LinearTransformation):
+        # y = f ((a.f x + a.o) - b.o) / b.f + o
+        f, o = f * a.factor / b.factor, f * (a.offset - b.offset) / b.factor + o
     return f, o

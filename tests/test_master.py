@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import shutil
 from pathlib import Path
 
@@ -59,7 +60,7 @@ def run(ssd: Path, algorithm: str, step: float, stop: float = 2.0, events=()):
         runner = scenario.ScenarioRunner(list(events), master, structure.units)
         master.initialize(params)
         rows = [(master.time, *master.values)]
-        for _ in range(round(stop / step)):
+        for _ in range(master.n_steps):
             runner.apply(master.time, step)
             master.step()
             rows.append((master.time, *master.values))
@@ -129,6 +130,116 @@ def test_step_order_puts_direct_feedthrough_sources_first(lag_system):
         assert stepping_order(structure, slaves, None) == ["A", "B"]
         with pytest.raises(SimulationError, match="algorithm"):
             Master(structure, slaves, MasterOptions(algorithm="newton"))
+    finally:
+        for s in slaves.values():
+            s.close()
+
+
+def test_a_stop_time_off_the_step_grid_ends_with_a_shorter_step(lag_system):
+    """stop 2.0 s with h = 0.3 s: points k h up to 1.8 s, then one 0.2 s step ending exactly at
+    the stop time (not 2.1 s, not 1.8 s); the last step integrates 0.2 s, so the state at 2.0 s
+    is the 1.8 s state carried 0.2 s further by the exact lag responses with held inputs."""
+    r = run(lag_system, "gauss-seidel", 0.3, stop=2.0)
+    assert r["time"].tolist() == [0.0, 0.3, 0.6, 0.8999999999999999, 1.2, 1.5,
+                                  1.7999999999999998, 2.0]
+    x, z = r["A.y"][-2], r["B.y"][-2]
+    a = math.exp(-1.0 * 0.2)
+    x_end = a * x + (1 - a) * 0.8 * z  # A: a 1, k 0.8, input z held (Gauss-Seidel: A first)
+    b = math.exp(-3.0 * 0.2)
+    assert r["A.y"][-1] == pytest.approx(x_end, rel=1e-12)
+    assert r["B.y"][-1] == pytest.approx(b * z + (1 - b) * -1.5 / 3.0 * x_end, rel=1e-12)
+    long = run(lag_system, "gauss-seidel", 0.01, stop=100.0)
+    assert long["time"][-1] == 100.0 and len(long["time"]) == 10001
+
+
+@pytest.mark.parametrize("stage, status, expected", [
+    ("instantiated", None, {"A": ["free"], "B": ["free"]}),
+    ("initialized", None, {"A": ["terminate", "free"], "B": ["terminate", "free"]}),
+    ("initialized", 3, {"A": ["free"], "B": ["terminate", "free"]}),
+    ("initialized", 4, {"A": [], "B": []}),  # B is an instance of the same FMU
+])
+def test_closing_follows_the_fmi_state_machine(lag_system, stage, status, expected):
+    """fmi2Terminate only after initialization and not after fmi2Error; after fmi2Fatal no call
+    at all to any instance of that FMU (FMI 2.0, 2.1.3 and 4.2.4)."""
+    from fmpy.fmi1 import FMICallException
+
+    structure = ssp.read(lag_system)
+    slaves = {n: Slave(n, c.path) for n, c in structure.components.items()}
+    master = Master(structure, slaves, MasterOptions(step=0.1, stop_time=1.0))
+    calls: dict[str, list[str]] = {n: [] for n in slaves}
+    try:
+        if stage == "instantiated":
+            for n, sl in slaves.items():
+                master._call(n, "instantiate", sl.instantiate)
+        else:
+            master.initialize({n: {k: p.value for k, p in c.parameters.items()}
+                               for n, c in structure.components.items()})
+        if status is not None:
+            def fail():
+                raise FMICallException("fmi2DoStep", status)
+
+            with pytest.raises(SimulationError, match="A: doStep failed"):
+                master._call("A", "doStep", fail)
+        for n, sl in slaves.items():
+            real_terminate, real_free = sl.fmu.terminate, sl.fmu.fmi2FreeInstance
+            sl.fmu.terminate = lambda n=n, f=real_terminate: (calls[n].append("terminate"), f())
+            sl.fmu.fmi2FreeInstance = lambda c, n=n, f=real_free: (calls[n].append("free"), f(c))
+        master.close()
+        master.close()  # a second close calls nothing
+        assert calls == expected
+    finally:
+        for sl in slaves.values():
+            if sl.instantiated and sl.failed_status == 4:  # free what the test kept alive
+                sl.failed_status = None
+                sl.close()
+        structure.close()
+
+
+def test_a_failed_instantiation_names_the_component_and_the_fmus_message(lag_system):
+    """fmpy raises a bare Exception when fmi2Instantiate returns NULL; the master's error names
+    the component and carries the FMU's last logged error."""
+    structure = ssp.read(lag_system)
+    sl = Slave("A", structure.components["A"].path)
+
+    def refuse(**_):
+        sl.receive(3, "licence server not reachable")
+        raise Exception("Failed to instantiate model")
+
+    sl.fmu.instantiate = refuse
+    with pytest.raises(SimulationError, match=r"^A: fmi2Instantiate failed: \[ERROR\] licence "
+                       "server not reachable$"):
+        sl.instantiate()
+    sl.close()
+    structure.close()
+
+
+def test_declared_feedthrough_orders_the_sweep_and_a_true_loop_is_refused(lag_system):
+    """ModelStructure dependencies (edited in the loaded descriptions): A.y depending on A.u puts
+    A first whatever the preference; a dependency on a state is not feedthrough; both outputs
+    depending on their inputs close an algebraic loop, named variable by variable."""
+    from types import SimpleNamespace
+
+    structure = ssp.read(lag_system)
+    slaves = {n: Slave(n, c.path) for n, c in structure.components.items()}
+
+    def depend(name: str, *on) -> None:
+        slaves[name].md.outputs[0].dependencies = list(on)
+
+    def var(name: str, comp: str):
+        return slaves[comp].variables[name]
+
+    try:
+        state = SimpleNamespace(name="der_x", causality="local")
+        depend("A", state)
+        depend("B", state)
+        assert stepping_order(structure, slaves, ["B", "A"]) == ["B", "A"]
+        depend("A", var("u", "A"))
+        assert stepping_order(structure, slaves, ["B", "A"]) == ["A", "B"]
+        depend("B", var("u", "B"))
+        with pytest.raises(SimulationError, match=r"algebraic loop through direct feedthrough: "
+                           r"(A\.y -> B\.u -> B\.y -> A\.u -> A\.y|"
+                           r"A\.u -> A\.y -> B\.u -> B\.y -> A\.u)"):
+            stepping_order(structure, slaves, None)
     finally:
         for s in slaves.values():
             s.close()

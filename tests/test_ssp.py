@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 import shutil
 import time
@@ -222,3 +223,89 @@ def test_the_content_digest_follows_what_runs_not_when_it_was_packed(built, idea
 def test_bad_replacements_are_named(item, message):
     with pytest.raises(ssp.SystemStructureError, match=re.escape(message)):
         ssp.parse_replacements([item])
+
+
+def _connection_between(src_unit: str, dst_unit: str, factor: float, offset: float,
+                        suppress: bool = False):
+    """A connection a.y -> b.u with the given units and transformation, and the units it uses."""
+    from types import SimpleNamespace
+
+    units = {"rad": ssp.Unit("rad", (), 1.0, 0.0),
+             "deg": ssp.Unit("deg", (), math.pi / 180.0, 0.0),
+             "K": ssp.Unit("K", (0, 0, 0, 0, 1, 0, 0), 1.0, 0.0),
+             "degC": ssp.Unit("degC", (0, 0, 0, 0, 1, 0, 0), 1.0, 273.15)}
+    md = {"a": SimpleNamespace(modelVariables=[SimpleNamespace(name="y", unit=src_unit)]),
+          "b": SimpleNamespace(modelVariables=[SimpleNamespace(name="u", unit=dst_unit)])}
+    c = ssp.Connection(("a", "y"), ("b", "u"), factor, offset, 1, suppress)
+    return c, md, units
+
+
+@pytest.mark.parametrize("src_unit, dst_unit, x, converted", [
+    ("rad", "deg", 1.0, 180.0 / math.pi),
+    ("degC", "K", 20.0, 293.15),
+    ("K", "degC", 300.0, 26.85),
+])
+def test_a_linear_transformation_acts_on_the_converted_value(src_unit, dst_unit, x, converted):
+    """SSP 1.0 (LinearTransformation): target = factor * source + offset, with source already
+    converted to the target's unit; without a transformation the conversion alone."""
+    for factor, offset in ((1.0, 0.0), (2.0, 1.0), (-0.5, 10.0)):
+        f, o = ssp.connection_factor(*_connection_between(src_unit, dst_unit, factor, offset))
+        assert f * x + o == pytest.approx(factor * converted + offset, rel=1e-12)
+
+
+def test_suppressed_unit_conversion_applies_the_transformation_alone():
+    """suppressUnitConversion="true": the transformation replaces the conversion (SSP 1.0)."""
+    f, o = ssp.connection_factor(*_connection_between("rad", "deg", 2.0, 1.0, suppress=True))
+    assert (f, o) == (2.0, 1.0)
+
+
+def test_suppress_unit_conversion_is_read_and_lets_unlike_units_connect(tmp_path, built):
+    """A connection from an output in m to an input in N is refused unless it suppresses the
+    conversion (then only its transformation applies)."""
+    connect = ('startElement="tether" startConnector="ground_force" '
+               'endElement="controller" endConnector="ground_force"')
+    unlike = connect.replace('"tether" startConnector="ground_force"',
+                             '"winch" startConnector="reeled_out"')
+    with pytest.raises(ssp.SystemStructureError, match=r"connection winch\.reeled_out -> "
+                       r"controller\.ground_force: unit 'm' cannot be converted to 'N'"):
+        _check(_mutated(tmp_path / "a", lambda t: t.replace(connect, unlike)))
+    path = _mutated(tmp_path / "b", lambda t: t.replace(
+        connect, unlike + ' suppressUnitConversion="true"'))
+    _check(path)
+    with ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"]) as s:
+        c = next(c for c in s.connections if c.end == ("controller", "ground_force"))
+        assert c.suppress_unit_conversion
+
+
+def test_a_binding_prefix_is_prepended_to_the_parameter_names(tmp_path, built):
+    """SSP 1.0: a system-level binding of a component's bare-named .ssv with prefix "winch."
+    gives the same parameters as the component's own binding."""
+    own = '''        <ssd:ParameterBindings>
+          <ssd:ParameterBinding source="parameters/winch.ssv"/>
+        </ssd:ParameterBindings>
+'''
+
+    def move(t: str) -> str:
+        assert own in t
+        return t.replace(own, "").replace(
+            '<ssd:System name="awes">\n', '<ssd:System name="awes">\n    <ssd:ParameterBindings>'
+            '<ssd:ParameterBinding source="parameters/winch.ssv" prefix="winch."/>'
+            '</ssd:ParameterBindings>\n', 1)
+
+    values = []
+    for path in (SSP_SOURCE / "SystemStructure.ssd", _mutated(tmp_path, move)):
+        with ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"]) as s:
+            values.append({k: p.value for k, p in s.components["winch"].parameters.items()})
+    assert values[0] and values[1] == values[0]
+
+
+def test_a_value_bound_to_a_connected_input_is_refused(tmp_path, built):
+    """A parameter set that gives a connected input a value names its file, line and source."""
+    path = _mutated(tmp_path, lambda t: t)
+    ssv = path.parent / "parameters" / "winch.ssv"
+    ssv.write_text(ssv.read_text().replace(
+        "</ssv:Parameters>", '  <ssv:Parameter name="speed_ref"><ssv:Real value="1"/>'
+        "</ssv:Parameter>\n  </ssv:Parameters>"))
+    with pytest.raises(ssp.SystemStructureError, match=r"winch\.ssv:\d+: winch\.speed_ref is a "
+                       r"connected input \(from controller\.reel_speed_ref\)"):
+        _check(path)
