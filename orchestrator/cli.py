@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 from pathlib import Path
@@ -56,14 +57,19 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--variant", default="SystemStructure",
                    help="built variant of ssp/ to run when no file is given "
                         "(SystemStructure, no_aftc; default %(default)s)")
-    p.add_argument("--wind", type=float, metavar="M_PER_S", help="mean wind speed")
+    p.add_argument("--wind", type=float, metavar="M_PER_S",
+                   help="mean wind speed (default: the structure's, 12 m/s)")
     p.add_argument("--turbulence", type=float, metavar="FRACTION",
-                   help="uniform wind perturbation, fraction of the mean (paper: 0.1)")
-    p.add_argument("--seed", type=int, metavar="N", help="seed of the wind perturbation")
+                   help="uniform wind perturbation, fraction of the mean (default: the "
+                        "structure's, 0.1 as in the paper)")
+    p.add_argument("--seed", type=int, metavar="N",
+                   help="seed of the wind perturbation (default: the structure's, 1)")
     p.add_argument("--stop-time", type=positive(float), default=70.0, metavar="S",
                    help="simulated time (default %(default)s s)")
     p.add_argument("--step", type=positive(float), metavar="S",
-                   help="communication step (default: the structure's, 0.01 s)")
+                   help="communication step, at most the controller's sample period (default: "
+                        "the structure's, 0.01 s); a stop time off the step grid ends with a "
+                        "shorter step")
     p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"),
                    help="master algorithm (default: the structure's, gauss-seidel)")
     p.add_argument("--order", metavar="A,B,...",
@@ -87,15 +93,22 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar or report")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a usage error in one line (and where to read the usage), exit code 2."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of awes-cosim."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="awes-cosim",
         description="FMI co-simulation of a pumping airborne wind energy system in traction, "
                     "with active fault-tolerant flight control.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks and FMU logs")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     b = sub.add_parser("build", help="build all FMUs and .ssp archives into build/")
     b.add_argument("--out", metavar="DIR", help="build folder (default build/)")
     r = sub.add_parser("run", help="run a system structure (default: the reference scenario: "
@@ -103,7 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_options(r)
     i = sub.add_parser("inspect", help="components, variables, connections and parameters of "
                                        "an .ssp, .ssd or .fmu")
-    i.add_argument("path", metavar="SSP_OR_FMU")
+    i.add_argument("path", metavar="SSP_OR_SSD_OR_FMU", help="the file to describe")
     from . import campaign, paper
 
     paper.add_parser(sub)
@@ -137,12 +150,12 @@ def _run(args) -> int:
 
 def report(s: dict, out_dir: Path) -> str:
     """A few lines a person reads after a run."""
-    def f(key, fmt="{:.1f}"):
+    def f(key, fmt="{:.1f}", unit=" m"):
         v = s.get(key)
-        return "-" if v is None else fmt.format(v)
+        return "n/a" if v is None else fmt.format(v + 0.0) + unit  # + 0.0: no "-0.0"
 
     lines = [f"status {s['status']}: {s['sim_time_s']:.6g} s simulated in "
-             f"{s['wall_time_s']:.1f} s ({f('real_time_factor')}x real time)"]
+             f"{s['wall_time_s']:.1f} s ({f('real_time_factor', unit='x')} real time)"]
     fault = s.get("fault")
     if fault and fault["time_s"] > s["sim_time_s"]:
         lines.append(f"fault: rudder stuck at {fault['time_s']:g} s, after the end of the run: "
@@ -150,27 +163,33 @@ def report(s: dict, out_dir: Path) -> str:
                                        if s.get("false_alarm") else ""))
     elif fault:
         det = s.get("fault_detected_time_s")
+        armed = s.get("detector_armed_s")
         lines.append(f"fault: rudder stuck at {fault['value']:g} deg at {fault['time_s']:g} s; "
                      + (f"detected at {det:.2f} s ({s['detection_delay_s']:.2f} s later)"
                         if det is not None else "not detected")
+                     + (f" (the detector is armed from {armed:g} s)"
+                        if armed is not None and fault["time_s"] < armed else "")
                      + f"; AFTC {'on' if s['aftc_enabled'] else 'off'}")
     elif s.get("false_alarm"):
         lines.append(f"false alarm at {s['fault_detected_time_s']:.2f} s")
     if s.get("loops_completed") is not None:  # a system that flies loops
         lines.append(f"loops {s.get('loops_completed')} (period "
-                     f"{f('loop_period_s', '{:.2f}')} s), radius {f('mean_radius_m')} m for R_t "
-                     f"{f('radius_setpoint_m', '{:g}')} m (rms error {f('radius_rms_error_m')} m)")
+                     f"{f('loop_period_s', '{:.2f}', ' s')}), radius {f('mean_radius_m')} for "
+                     f"R_t {f('radius_setpoint_m', '{:g}')} (rms error "
+                     f"{f('radius_rms_error_m')})")
     if s.get("mean_ground_tether_force_N") is not None or s.get("min_altitude_m") is not None:
-        lines.append(f"tether force {f('mean_ground_tether_force_N', '{:.0f}')} N, reel-out "
-                     f"{f('mean_reel_out_speed_mps', '{:.2f}')} m/s, power "
-                     f"{f('mean_mechanical_power_W', '{:.0f}')} W; lowest altitude "
-                     f"{f('min_altitude_m')} m ({f('min_altitude_after_first_loop_m')} m after "
-                     "the first loop)")
+        after_fault = (f", {f('min_altitude_after_fault_m')} after the fault"
+                       if s.get("min_altitude_after_fault_m") is not None else "")
+        lines.append(f"tether force {f('mean_ground_tether_force_N', '{:.0f}', ' N')}, "
+                     f"reel-out {f('mean_reel_out_speed_mps', '{:.2f}', ' m/s')}, power "
+                     f"{f('mean_mechanical_power_W', '{:.0f}', ' W')}; lowest altitude "
+                     f"{f('min_altitude_m')} ({f('min_altitude_after_first_loop_m')} after the "
+                     f"first loop{after_fault})")
     if s.get("ground_contact_time_s") is not None:
         lines.append(f"ground contact at {s['ground_contact_time_s']:.2f} s")
     if "avg_distance_to_reference_m" in s:
-        lines.append(f"distance to the reference: {s['avg_distance_to_reference_m']:.1f} m "
-                     f"average, {s['max_distance_to_reference_m']:.1f} m max")
+        lines.append(f"distance to the reference: {f('avg_distance_to_reference_m')} average, "
+                     f"{f('max_distance_to_reference_m')} max")
     plots = ", plots" if any(Path(out_dir).glob("*.png")) else ""
     lines.append(f"results in {out_dir}/ (results.csv, summary.json{plots})")
     return "\n".join(lines)
@@ -178,7 +197,10 @@ def report(s: dict, out_dir: Path) -> str:
 
 def _build(args) -> int:
     from .build import BUILD_DIR, build_all
+    from .simulation import UsageError
 
+    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
+        raise UsageError(f"--out {args.out}: exists and is not a folder")
     out = build_all(Path(args.out) if args.out else BUILD_DIR)
     for kind in ("fmus", "ssp"):
         for p in out[kind]:
@@ -208,6 +230,9 @@ def main(argv: list[str] | None = None) -> int:
     restore = _on_sigterm(Terminated)
     try:
         return handlers[args.command](args)
+    except BrokenPipeError:  # the reader of a pipe (`| head`) has what it wanted
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt as err:
         terminated = isinstance(err, Terminated)
         print(f"awes-cosim: {'terminated (SIGTERM)' if terminated else 'interrupted'}",
@@ -254,6 +279,8 @@ def classify(err: Exception) -> tuple[int, str]:
         return EXIT_FAILED, text
     if isinstance(err, json.JSONDecodeError):
         return EXIT_USAGE, f"invalid JSON: {text}"
+    if isinstance(err, OSError) and err.filename:  # a path given that cannot be used
+        return EXIT_USAGE, f"{err.filename}: {err.strerror or text}"
     return EXIT_FAILED, f"{type(err).__name__}: {text} (run with --debug for the traceback)"
 
 

@@ -109,11 +109,10 @@ def _row(point: str, label: str, aftc: bool, tf: float, run: dict, ref: dict,
     if s["status"] == "failed" or not cols:
         return {**row, "error": s.get("error")}
     avg, mx = distance_to_reference(cols, ref, tf, period)
-    after = cols["time"] >= tf
     row.update(detected=s["fault_detected_time_s"] is not None,
                detection_delay_s=s["detection_delay_s"], false_alarm=s["false_alarm"],
                avg_distance_m=avg, max_distance_m=mx,
-               min_altitude_m=float(-cols["aircraft.z"][after].max()),
+               min_altitude_m=s["min_altitude_after_fault_m"],
                ground_contact_time_s=s.get("ground_contact_time_s"))
     return row
 

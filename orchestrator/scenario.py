@@ -56,10 +56,9 @@ class Event:
 
 def rudder_fault(time: float, angle_deg: float) -> list[Event]:
     """The paper's fault: the rudder sticks at ``angle_deg`` from ``time`` on."""
-    origin = "--fault rudder-stuck"
-    return [Event(time, "aircraft", "rudder_stuck_angle", "set", math.radians(angle_deg), None,
-                  origin),
-            Event(time, "aircraft", "rudder_stuck", "set", True, None, origin)]
+    return [Event(time, "aircraft", "rudder_stuck", "set", True, None, f"--fault-time {time:g}"),
+            Event(time, "aircraft", "rudder_stuck_angle", "set", math.radians(angle_deg), None,
+                  f"--fault-value {angle_deg:g}")]
 
 
 def load(path: str | Path) -> list[Event]:
@@ -116,6 +115,10 @@ class ScenarioRunner:
     def _check(self, e: Event, units: dict[str, ssp.Unit]) -> None:
         slaves = self.master.slaves
         where = f"{e.origin}: {e.target}"
+        start = self.master.options.start_time
+        if not e.time >= start:  # NaN too
+            raise ScenarioError(f"{e.origin}: time {e.time:g} s: must be at or after the start "
+                                f"of the run, {start:g} s")
         if e.component not in slaves:
             raise ScenarioError(f"{where}: no component '{e.component}' "
                                 f"(components: {', '.join(slaves)})")
@@ -135,7 +138,10 @@ class ScenarioRunner:
             return
         try:
             if v.type == "Real":
-                e.value = ssp.convert(float(e.value), e.unit, v.unit, units, where)
+                value = float(e.value)
+                if not math.isfinite(value):
+                    raise ScenarioError(f"{where}: value {e.value!r} is not finite")
+                e.value = ssp.convert(value, e.unit, v.unit, units, where)
             elif v.type == "Integer":
                 e.value = int(e.value)
             elif v.type == "Boolean":
@@ -144,6 +150,8 @@ class ScenarioRunner:
                 e.value = bool(e.value)
             else:
                 e.value = str(e.value)
+        except (ScenarioError, ssp.SystemStructureError) as err:  # not finite, unit
+            raise ScenarioError(str(err)) from None
         except (TypeError, ValueError):
             raise ScenarioError(f"{where}: value {e.value!r} is not a {v.type}") from None
         reason = ssp.out_of_range(v, e.value)

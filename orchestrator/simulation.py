@@ -45,12 +45,15 @@ class _DeferredStop:
     lands inside the FMU, which reports it as a failed doStep (measured: Ctrl-C gave "wind:
     doStep failed ... unknown error"). While active, a signal is only recorded and
     :meth:`check` raises it in the master: KeyboardInterrupt, or :class:`Terminated` for
-    SIGTERM. A second signal raises at once (for an FMU that hangs). Signals ignored by the
-    parent (a background job's SIGINT) stay ignored; off the main thread nothing changes.
+    SIGTERM. A second signal raises at once (for an FMU that hangs; the run still ends as
+    "interrupted"), except while the FMUs are being closed. Signals ignored by the parent (a
+    background job's SIGINT) stay ignored; off the main thread nothing changes.
     """
 
     def __init__(self):
         self.pending: BaseException | None = None
+        self.received: BaseException | None = None  # the last stop asked for, even if raised
+        self.closing = False
         self._previous: dict = {}
         for sig in (signal.SIGINT, signal.SIGTERM):
             try:
@@ -61,7 +64,8 @@ class _DeferredStop:
 
     def _record(self, signum, frame) -> None:
         stop = Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
-        if self.pending is not None:
+        self.received = stop
+        if self.pending is not None and not self.closing:
             raise stop
         self.pending = stop
 
@@ -216,6 +220,11 @@ def assemble_parameters(structure: ssp.SystemStructure, variables: dict[str, dic
             raise UsageError(f"{flag}: {comp} has no variable '{var}'")
         if v.causality != "parameter" and v.causality != "input":
             raise UsageError(f"{flag}: {comp}.{var} is an {v.causality}, not a parameter")
+        source = next((c.start for c in structure.connections if c.end == (comp, var)), None)
+        if source is not None:
+            raise UsageError(f"{flag}: {comp}.{var} is connected (from {'.'.join(source)}) and "
+                             "set by the master at every step; a scenario 'hold' event "
+                             "overrides a connected input")
         params[comp][var] = _typed(value, v, structure.units, flag)
         where[comp, var] = flag
     for (comp, var), value in ((k, params[k[0]][k[1]]) for k in where):
@@ -244,6 +253,8 @@ def _param(params: dict, comp: str, name: str, slaves: dict[str, Slave], default
         return params[comp][name]
     v = slaves.get(comp) and slaves[comp].variables.get(name)
     if v is not None and v.start is not None:
+        if v.type == "Boolean":  # fmpy keeps the text of the model description
+            return v.start in (True, "true", "1")
         return float(v.start) if v.type == "Real" else v.start
     return default
 
@@ -270,6 +281,9 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         opt = RunOptions(**{**asdict(opt), **kwargs})
     if opt.fault not in ("rudder-stuck", "none"):
         raise UsageError(f"--fault {opt.fault}: expected rudder-stuck or none")
+    if opt.keep_files and opt.out_dir and Path(opt.out_dir).exists() and \
+            not Path(opt.out_dir).is_dir():
+        raise UsageError(f"--out {opt.out_dir}: exists and is not a folder")
     path = resolve_structure(opt)
     structure = ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"],
                          replacements=ssp.parse_replacements(opt.replace))
@@ -301,8 +315,9 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
                 structure.stop_time or 70.0),
             algorithm=opt.algorithm or m.get("algorithm", "gauss-seidel"),
             order=opt.order or (m["order"].split() if "order" in m else None))
-        if mopt.stop_time <= mopt.start_time:
-            raise UsageError(f"--stop-time {mopt.stop_time}: must be after the start time")
+        if not (math.isfinite(mopt.stop_time) and mopt.stop_time > mopt.start_time):
+            raise UsageError(f"--stop-time {mopt.stop_time}: must be a finite time after the "
+                             f"start time, {mopt.start_time:g} s")
         if not 0 < mopt.step <= mopt.stop_time - mopt.start_time:
             raise UsageError(f"--step {mopt.step}: must be above 0 and at most the simulated "
                              f"time, {mopt.stop_time - mopt.start_time:g} s")
@@ -314,6 +329,9 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         if opt.scenario_file:
             events += scen.load(opt.scenario_file)
         runner = scen.ScenarioRunner(events, master, structure.units)
+        fault = scheduled_fault(runner.events, params, slaves, mopt.start_time)
+        _check_run(mopt, fault, params, slaves)
+        reference = load_reference(Path(opt.reference), fault, mopt) if opt.reference else None
         master.initialize(params)
         stop.check()
         init_wall = time.perf_counter() - wall0
@@ -328,11 +346,10 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         try:
             for o in obs:
                 o.update(master.time, master.values)
-            n_steps = round((mopt.stop_time - mopt.start_time) / mopt.step)
             alt = master.columns.index("aircraft.altitude") if (
                 opt.stop_on_ground and "aircraft.altitude" in master.columns) else None
             status = "completed"
-            for _ in range(n_steps):
+            for _ in range(master.n_steps):
                 runner.apply(master.time, mopt.step)
                 master.step()
                 for o in obs:
@@ -344,7 +361,11 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
             status = "interrupted"
             error = "terminated (SIGTERM)" if isinstance(err, Terminated) else None
         except SimulationError as err:  # keep what was computed: summary, plots, results.csv
-            status, error = "failed", str(err)
+            if stop.received is not None:  # a second signal, raised inside an FMU's code
+                status = "interrupted"
+                error = "terminated (SIGTERM)" if isinstance(stop.received, Terminated) else None
+            else:
+                status, error = "failed", str(err)
         finally:
             sim_time = master.time - mopt.start_time
             for o in obs:
@@ -354,7 +375,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
             _write_failure(out_dir, str(err), sim_time, time.perf_counter() - wall0)
         raise
     finally:
-        stop.close()
+        stop.closing = True  # a signal now is only recorded: every FMU gets closed
         wall = time.perf_counter() - wall0
         if master is not None:
             master.close()
@@ -362,13 +383,11 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
             for s in slaves.values():
                 s.close()
         structure.close()
+        stop.close()
         if not opt.keep_files:
             shutil.rmtree(out_dir, ignore_errors=True)
 
     res = recorder.result()
-    fault = ({"type": "rudder-stuck", "time_s": opt.fault_time, "value": opt.fault_value_deg,
-              "unit": "deg"}
-             if opt.fault == "rudder-stuck" else None)
     summary = {
         "status": status,
         "error": error,
@@ -381,6 +400,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         "seed": _param(params, "wind", "seed", slaves),
         "fault": fault,
         "aftc_enabled": bool(_param(params, "controller", "aftc_enabled", slaves, True)),
+        "detector_armed_s": _param(params, "controller", "arm_time", slaves),
         "algorithm": mopt.algorithm,
         "step_s": mopt.step,
         "order": master.order,
@@ -389,6 +409,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
                                   res["aircraft.altitude"][-1] < 0.0 else None),
         "scenario": [{"time_s": t, "variable": e.target, "action": e.action,
                       "value": e.value} for t, e in runner.applied],
+        "options": {k: v for k, v in asdict(opt).items() if v not in (None, [], ())},
         "init_wall_time_s": init_wall,
         "fmu_wall_time_s": {n: s.wall for n, s in slaves.items()},
     }
@@ -397,16 +418,19 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         h_min=float(_param(params, "controller", "h_min", slaves, math.nan)),
         force_ref=float(_param(params, "controller", "force_ref", slaves, math.nan)),
         fault=fault))
-    if opt.reference:
-        summary.update(reference_distances(res, Path(opt.reference), fault, summary))
+    if reference is not None:
+        summary.update(reference_distances(res, reference, fault))
     if not opt.keep_files:
         return RunResult(res, summary, None, params)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
-    if opt.plots and len(res) > 1 and "loops_completed" in summary:
-        from .plots import plot_run
+    if opt.plots or any(out_dir.glob("*.png")):
+        from .plots import RUN_PLOTS, plot_run
 
-        plot_run(res, summary, out_dir)
+        for name in RUN_PLOTS:  # an earlier run's plots in this folder are not this run's
+            (out_dir / name).unlink(missing_ok=True)
+        if opt.plots and len(res) > 1 and "loops_completed" in summary:
+            plot_run(res, summary, out_dir)
     return RunResult(res, summary, out_dir, params)
 
 
@@ -418,20 +442,85 @@ def _write_failure(out_dir: Path, error: str, sim_time: float, wall: float) -> N
         indent=2) + "\n")
 
 
-def reference_distances(res: np.ndarray, ref_dir: Path, fault: dict | None,
-                        summary: dict) -> dict:
-    """avg/max distance to a reference run over one of its loop periods from the fault."""
+def scheduled_fault(events: list[scen.Event], params: dict, slaves: dict[str, Slave],
+                    start_time: float) -> dict | None:
+    """The rudder fault a run is given, from wherever it comes: the first event that sets
+    aircraft.rudder_stuck (``--fault``, a scenario file) or the input set from the start
+    (``--set``), at the stuck angle set last before it. None without one."""
+    stuck = [e for e in events if e.target == "aircraft.rudder_stuck" and e.action != "release"
+             and e.value]
+    if stuck:
+        t, origin = stuck[0].time, stuck[0].origin
+    elif _param(params, "aircraft", "rudder_stuck", slaves, False):
+        t, origin = start_time, "aircraft.rudder_stuck"
+    else:
+        return None
+    angles = [e for e in events if e.target == "aircraft.rudder_stuck_angle"
+              and e.action != "release" and e.time <= t]
+    angle = angles[-1].value if angles else _param(params, "aircraft", "rudder_stuck_angle",
+                                                   slaves, 0.0)
+    return {"type": "rudder-stuck", "time_s": t, "value": round(math.degrees(angle), 9),
+            "unit": "deg", "origin": origin,
+            "value_origin": angles[-1].origin if angles else "aircraft.rudder_stuck_angle"}
+
+
+def _check_run(mopt: MasterOptions, fault: dict | None, params: dict,
+               slaves: dict[str, Slave]) -> None:
+    """What would only fail once the FMUs run: a stuck angle beyond the rudder's travel, a
+    communication step longer than the controller's sample period."""
+    limit = _param(params, "aircraft", "rudder_limit", slaves)
+    if fault and limit is not None and abs(fault["value"]) > math.degrees(limit) + 1e-9:
+        raise UsageError(f"{fault['value_origin']}: the rudder cannot stick at "
+                         f"{fault['value']:g} deg, "
+                         f"beyond its travel aircraft.rudder_limit = {math.degrees(limit):g} deg")
+    period = _param(params, "controller", "period", slaves)
+    if period is not None and mopt.step > period * (1.0 + 1e-9):
+        raise UsageError(f"--step {mopt.step:g}: longer than the controller's sample period, "
+                         f"controller.period = {period:g} s")
+
+
+@dataclass
+class Reference:
+    """A reference run's trajectory and loop period (``--reference``)."""
+
+    folder: Path
+    results: np.ndarray
+    period: float
+
+
+def load_reference(folder: Path, fault: dict | None, mopt: MasterOptions) -> Reference:
+    """Read a reference run's folder and check that it, and the run about to start, cover the
+    comparison window: one reference loop period from the fault (else from the start)."""
     from .results import load_results
 
-    ref = load_results(ref_dir / "results.csv")
-    ref_summary = json.loads((ref_dir / "summary.json").read_text())
-    period = ref_summary.get("loop_period_s")
+    where = f"--reference {folder}"
+    try:
+        summary = json.loads((folder / "summary.json").read_text())
+        results = load_results(folder / "results.csv")
+    except (OSError, ValueError) as err:
+        raise UsageError(f"{where}: not a run folder with results.csv and summary.json "
+                         f"({' '.join(str(err).split())})") from None
+    period = summary.get("loop_period_s")
     if period is None:
-        raise UsageError(f"--reference {ref_dir}: the reference run has no loop period")
+        raise UsageError(f"{where}: the reference run has no loop period")
+    t0 = fault["time_s"] if fault else mopt.start_time
+    window = f"{t0:g}-{t0 + period:.2f} s (from the fault, one reference loop period)"
+    ref_end = float(results["time"][-1]) if len(results) else -math.inf
+    if ref_end < t0 + period - 1e-6:
+        raise UsageError(f"{where}: its results end at {ref_end:g} s, before the end of the "
+                         f"comparison window {window}")
+    if mopt.stop_time < t0 + period - 1e-6:
+        raise UsageError(f"--stop-time {mopt.stop_time:g}: the run ends before the end of the "
+                         f"comparison window {window} with {where}")
+    return Reference(folder, results, float(period))
+
+
+def reference_distances(res: np.ndarray, ref: Reference, fault: dict | None) -> dict:
+    """avg/max distance to a reference run over one of its loop periods from the fault."""
     t0 = fault["time_s"] if fault else float(res["time"][0])
-    avg, mx = distance_to_reference(res, ref, t0, period)
-    return {"reference": str(ref_dir), "avg_distance_to_reference_m": avg,
-            "max_distance_to_reference_m": mx, "reference_window_s": [t0, t0 + period]}
+    avg, mx = distance_to_reference(res, ref.results, t0, ref.period)
+    return {"reference": str(ref.folder), "avg_distance_to_reference_m": avg,
+            "max_distance_to_reference_m": mx, "reference_window_s": [t0, t0 + ref.period]}
 
 
 def _jsonable(x):

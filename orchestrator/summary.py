@@ -66,6 +66,8 @@ def summarize(res: np.ndarray, *, radius: float, h_min: float, force_ref: float,
     ph = loop_phase(res)
     alt = -res["aircraft.z"]
     out["min_altitude_m"] = float(alt.min()) if n else None
+    after = t >= fault_time if fault_time is not None else np.zeros(n, bool)
+    out["min_altitude_after_fault_m"] = float(alt[after].min()) if after.any() else None
     out["radius_setpoint_m"] = radius
     out["h_min_m"] = h_min
     out["force_setpoint_N"] = force_ref

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -51,6 +52,22 @@ def test_help_lists_the_commands_and_run_options():
     (["--wind", "-5"], "--wind -5.0: -5 m/s is below the minimum of mean_speed, 0 m/s"),
     (["--turbulence", "2"], "--turbulence 2.0: 2 is above the maximum of turbulence, 1"),
     (["--step", "5"], "--step 5.0: must be above 0 and at most the simulated time, 0.1 s"),
+    (["--set", "aircraft.wind_x=5"], "--set aircraft.wind_x=5: aircraft.wind_x is connected "
+     "(from wind.wind_x) and set by the master at every step"),
+    (["--fault-value", "90"], "--fault-value 90: the rudder cannot stick at 90 deg, beyond its "
+     "travel aircraft.rudder_limit = 25 deg"),
+    (["--fault-value", "nan"], "--fault-value nan: aircraft.rudder_stuck_angle: value nan is "
+     "not finite"),
+    (["--fault-time", "-3"], "--fault-time -3: time -3 s: must be at or after the start of the "
+     "run, 0 s"),
+    (["--fault-time", "nan"], "--fault-time nan: time nan s: must be at or after the start"),
+    (["--step", "0.02"], "--step 0.02: longer than the controller's sample period, "
+     "controller.period = 0.01 s"),
+    (["--stop-time", "inf"], "--stop-time inf: must be a finite time after the start time"),
+    (["--seed", "-1"], "--seed -1: -1 is below the minimum of seed, 0"),
+    (["build/fmus/winch.fmu"], "winch.fmu: an FMU, not a system structure (.ssp or .ssd)"),
+    (["--reference", "nowhere"], "--reference nowhere: not a run folder with results.csv and "
+     "summary.json"),
 ])
 def test_bad_input_gets_one_clear_line_and_exit_code_2(built, tmp_path, args, message):
     """No traceback, one line on stderr naming the option and value, exit code 2."""
@@ -126,18 +143,37 @@ def test_a_replacement_that_does_not_fit_is_named(built, ideal_winch, tmp_path, 
     assert command[0] == "run" or not (tmp_path / "r").exists()
 
 
-def test_a_scenario_event_outside_a_parameters_range_is_refused(built, tmp_path):
-    """Setting the tunable force set point to -5 N at 1 s: refused before the run, naming the
-    file, the event and the bound."""
+def test_a_reference_that_does_not_cover_the_window_is_refused_before_the_run(built, tmp_path):
+    """--reference to a 20 s run for a fault at 35 s: exit 2 before any step, naming the
+    reference's end and the window (the fault plus its loop period)."""
+    ref = tmp_path / "ref"
+    assert cli("run", "--stop-time", "20", "--no-plots", "--quiet", "--fault", "none", "--out",
+               str(ref)).returncode == 0
+    out = cli("run", "--stop-time", "50", "--out", str(tmp_path / "r"), "--reference", str(ref))
+    assert out.returncode == 2, out.stderr
+    assert re.fullmatch(rf"awes-cosim: error: --reference {re.escape(str(ref))}: its results "
+                        r"end at 20 s, before the end of the comparison window 35-4\d\.\d\d s "
+                        r"\(from the fault, one reference loop period\)", out.stderr.strip()), \
+        out.stderr
+    assert not (tmp_path / "r" / "results.csv").exists()  # refused before any step
+
+
+@pytest.mark.parametrize("event, message", [
+    ('variable = "controller.force_ref"\nvalue = -5.0\n',
+     "controller.force_ref: -5 N is below the minimum of force_ref, 0 N"),
+    ('variable = "aircraft.rudder_stuck_angle"\nvalue = 3.0\nunit = "kg"\n',
+     "aircraft.rudder_stuck_angle: unit 'kg' cannot be converted to 'rad'"),
+])
+def test_a_bad_scenario_event_is_refused_before_the_run(built, tmp_path, event, message):
+    """An event at 1 s setting the force set point to -5 N, or a stuck angle in kg: refused
+    before the run, naming the file, the event and the bound or the unit."""
     scenario = tmp_path / "s.toml"
-    scenario.write_text('[[event]]\ntime = 1.0\nvariable = "controller.force_ref"\n'
-                        'value = -5.0\n')
+    scenario.write_text(f"[[event]]\ntime = 1.0\n{event}")
     out = cli("run", "--stop-time", "2", "--out", str(tmp_path / "r"), "--scenario",
               str(scenario))
     assert out.returncode == 2, out.stderr
     line = out.stderr.strip()
-    assert str(scenario) in line and "controller.force_ref" in line, line
-    assert line.endswith("-5 N is below the minimum of force_ref, 0 N"), line
+    assert line == f"awes-cosim: error: {scenario}: event 1: {message}", line
 
 
 def test_a_file_that_is_not_an_fmu_is_named(built, tmp_path):
@@ -231,18 +267,26 @@ def _signal_when(proc: subprocess.Popen, ready, sig: int, timeout: float = 120.0
     proc.send_signal(sig)
 
 
-@pytest.mark.parametrize("sig, code, error", [(signal.SIGINT, 130, None),
-                                              (signal.SIGTERM, 143, "terminated (SIGTERM)")])
-def test_a_signal_stops_a_run_between_steps_with_its_results(built, tmp_path, sig, code, error):
+@pytest.mark.parametrize("sig, code, error, twice", [
+    (signal.SIGINT, 130, None, False),
+    (signal.SIGTERM, 143, "terminated (SIGTERM)", False),
+    (signal.SIGTERM, 143, "terminated (SIGTERM)", True),
+])
+def test_a_signal_stops_a_run_between_steps_with_its_results(built, tmp_path, sig, code, error,
+                                                             twice):
     """Ctrl-C or SIGTERM to `awes-cosim run` while the FMUs step (the real path: the signal
     arrives while FMU code runs in the interpreter): the run stops between two steps as
-    interrupted, not as an FMU failure, with results.csv up to the time in summary.json."""
+    interrupted, not as an FMU failure, with results.csv up to the time in summary.json. A
+    second signal at once (which raises where it lands, for an FMU that hangs) still ends it as
+    interrupted."""
     out = tmp_path / "r"
     proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", "--stop-time",
                              "60", "--quiet", "--no-plots", "--out", str(out)],
                             stderr=subprocess.PIPE, text=True)
     results = out / "results.csv"
     _signal_when(proc, lambda: results.exists() and results.stat().st_size > 100_000, sig)
+    if twice:
+        proc.send_signal(sig)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == code, stderr
     assert "failed" not in stderr and "Traceback" not in stderr
@@ -293,6 +337,20 @@ def test_scenario_file_events_and_command_line_fault(built, tmp_path):
     assert rudder == pytest.approx(3.0 * 3.141592653589793 / 180, rel=1e-12)
     assert [e["variable"] for e in r.summary["scenario"]] == ["aircraft.rudder_stuck_angle",
                                                                "aircraft.rudder_stuck"]
+    # the scenario's fault is the run's fault: a detection after it is no false alarm
+    fault = r.summary["fault"]
+    assert (fault["time_s"], fault["value"]) == (1.0, 3.0)
+    assert fault["origin"] == f"{scenario}: event 2"
+    assert r.summary["false_alarm"] is False
+
+
+def test_a_rudder_stuck_from_the_start_is_the_runs_fault(built, tmp_path):
+    """--set aircraft.rudder_stuck=true (the input's value from the start) with --fault none:
+    the summary's fault is at the start time, at the stuck angle's start value."""
+    r = simulate(stop_time=0.5, fault="none", overrides=["aircraft.rudder_stuck=true"],
+                 plots=False, progress=False, out_dir=str(tmp_path / "r"))
+    assert r.summary["fault"]["time_s"] == 0.0 and r.summary["fault"]["value"] == 0.0
+    assert r.summary["options"]["overrides"] == ["aircraft.rudder_stuck=true"]
 
 
 def test_the_report_says_what_the_run_did(tmp_path):

@@ -75,7 +75,10 @@ class AeroData:
         try:
             data = json.loads(path.read_text())
         except FileNotFoundError:
-            raise AeroDataError(f"aerodynamic data file not found: {path}") from None
+            bundled = ", ".join(sorted(p.name for p in path.parent.glob("*.json")))
+            where = "" if Path(name).is_absolute() else \
+                f" (an absolute path, or one of the FMU's data files: {bundled})"
+            raise AeroDataError(f"aero_data = '{name}': no such file{where}") from None
         except json.JSONDecodeError as err:
             raise AeroDataError(f"{path}: not valid JSON ({err})") from None
         return cls(data, str(path))

@@ -35,7 +35,7 @@ UNITS: dict[str, dict[str, float]] = {
     "N.s/m": {"kg": 1, "s": -1}, "kg": {"kg": 1}, "kg/m": {"kg": 1, "m": -1},
     "kg.m2": {"kg": 1, "m": 2}, "s": {"s": 1}, "1/s": {"s": -1},
     "W": {"kg": 1, "m": 2, "s": -3}, "J": {"kg": 1, "m": 2, "s": -2},
-    "1": {},
+    "m/(s.N)": {"kg": -1, "s": 1}, "1": {},
 }
 
 _KEPT_DICTS: list[dict] = []  # see the module docstring: pythonfmu 0.7 over-releases these

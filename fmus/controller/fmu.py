@@ -28,7 +28,7 @@ class Controller(AwesSlave):
         par("period", "parameter", det.period, "s", "Control sampling period", positive=True)
         par("force_ref", "parameter", d.force_ref, "N", "Tether force set point F_ref (Table 3)",
             tunable=True, minimum=0.0)
-        par("k_winch", "parameter", d.k_winch, "1", "Winch force gain K_winch, (m/s)/N",
+        par("k_winch", "parameter", d.k_winch, "m/(s.N)", "Winch force gain K_winch",
             tunable=True)
         par("k_c", "parameter", d.k_c, "1", "Circular path gain K_c", tunable=True)
         par("k_v", "parameter", d.k_v, "1/s", "Reference yaw rate gain K_v", tunable=True)

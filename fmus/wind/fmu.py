@@ -18,7 +18,8 @@ class Wind(AwesSlave):
         self.declare("turbulence", "parameter", 0.1, "1",
                      "Perturbation amplitude as a fraction of the mean (uniform in +/- this)",
                      minimum=0.0, maximum=1.0)
-        self.declare("seed", "parameter", 1, description="Seed of the perturbation")
+        self.declare("seed", "parameter", 1, description="Seed of the perturbation",
+                     minimum=0)
         self.declare("gust_interval", "parameter", 1.0, "s",
                      "Time between independent perturbation knots (linear in between)",
                      positive=True)
