@@ -7,7 +7,10 @@ passes that phase, with AFTC on (and, with ``--no-aftc-too``, off). Each pair is
 row is complete when it lands in campaign.csv; an interrupted campaign restarted with the same
 folder skips the rows it already has; a task that raised (a lost worker, say) leaves a row with
 status "task failed: ..." and the campaign goes on, and a resumed campaign computes those rows
-again. Every row carries the two commands that replay it alone.
+again. Every row carries the two commands that replay it alone. ``min_altitude_m`` is the lowest
+altitude after the fault (the run summary's ``min_altitude_after_fault_m``, so a replay prints the
+same number). campaign_summary.json and campaign.png describe every row campaign.csv holds, also
+rows beyond a smaller ``--runs`` of a later call.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -97,7 +101,7 @@ def pair_task(archive: bytes, run: int, choice: dict, stop_time: float, fault_af
     row["false_alarm"] = rs.get("false_alarm")
     row["loop_period_s"] = rs.get("loop_period_s")
     if rs["status"] != "completed" or rs.get("loop_period_s") is None:
-        return {**row, "status": f"no-fault run {rs['status']}: {rs.get('error', 'no loops')}"}
+        return {**row, "status": f"no-fault run {rs['status']}: {rs.get('error') or 'no loops'}"}
     tf = phase_time(ref["columns"], choice["fault_phase_deg"], fault_after)
     if tf is None:
         return {**row, "status": "no-fault run never reached the fault phase"}
@@ -111,10 +115,9 @@ def pair_task(archive: bytes, run: int, choice: dict, stop_time: float, fault_af
         if s["status"] == "failed":
             return {**row, "status": f"fault run failed: {s.get('error')}"}
         avg, mx = distance_to_reference(cols, ref["columns"], tf, period)
-        after = cols["time"] >= tf
         row[f"{prefix}avg_distance_m"] = avg
         row[f"{prefix}max_distance_m"] = mx
-        row[f"{prefix}min_altitude_m"] = float(-cols["aircraft.z"][after].max())
+        row[f"{prefix}min_altitude_m"] = s["min_altitude_after_fault_m"]
         row[f"{prefix}ground_contact_time_s"] = s.get("ground_contact_time_s")
         if aftc:
             row["detected"] = s["fault_detected_time_s"] is not None
@@ -157,6 +160,46 @@ def task_row(future, run: int, choice: dict) -> dict:
         return {"run": run, **choice, "status": f"{TASK_FAILED}: {type(err).__name__}: {text}"}
 
 
+SETTING_OPTIONS = {"seed": "--seed", "wind_min": "--wind-min", "wind_max": "--wind-max",
+                   "stop_time": "--stop-time", "fault_after": "--fault-after",
+                   "fault_value_max": "--fault-value-max"}
+
+
+def _value_text(value) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _system_text(args: list[str]) -> str:
+    """campaign.json's "system" (structure path, --replace=...) as the options that give it."""
+    if not args:
+        return "the built reference system"
+    return " ".join(a if a.startswith("--") else f"--structure {a}" for a in args)
+
+
+def settings_differences(before: dict, now: dict) -> list[str]:
+    """One phrase per setting of ``now`` that differs from the campaign's recorded ``before``,
+    named by its option, e.g. '--stop-time 45 differs from the 70 this campaign was started
+    with' (the system digest has its own message)."""
+    out = []
+    for key in [*now, *(k for k in before if k not in now)]:
+        new, old = now.get(key), before.get(key)
+        if key == "system_digest" or new == old:
+            continue
+        if key == "no_aftc_too":
+            out.append("--no-aftc-too is given but this campaign was started without it" if new
+                       else "--no-aftc-too is missing but this campaign was started with it")
+        elif key == "system":
+            out.append(f"the system ({_system_text(new or [])}) differs from the one this "
+                       f"campaign was started with ({_system_text(old or [])})")
+        elif key == "overrides":
+            out.append(f"--set ({' '.join(new or []) or 'none'}) differs from the one this "
+                       f"campaign was started with ({' '.join(old or []) or 'none'})")
+        else:
+            out.append(f"{SETTING_OPTIONS.get(key, f'setting {key}')} {_value_text(new)} "
+                       f"differs from the {_value_text(old)} this campaign was started with")
+    return out
+
+
 def _cell(v) -> str:
     """A row's value as campaign.csv holds it (so fresh and resumed rows compare equal)."""
     if isinstance(v, float):
@@ -169,8 +212,11 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                  stop_time: float = 70.0, fault_after: float = 30.0,
                  no_aftc_too: bool = False, progress: bool = True, structure: str | None = None,
                  replace: tuple[str, ...] = (), overrides: tuple[str, ...] = (),
-                 fault_value_max: float = 0.0) -> list[dict]:
-    """Run (or resume) a campaign; rows stream into ``out/campaign.csv``. Returns all rows.
+                 fault_value_max: float = 0.0,
+                 log: Callable[[str], None] = print) -> list[dict]:
+    """Run (or resume) a campaign; rows stream into ``out/campaign.csv``. Returns every row the
+    table holds (also rows beyond ``runs`` from an earlier, larger call), as the summary and plot
+    describe them; a resume is announced through ``log``.
 
     ``structure`` and ``replace`` run it on another system than the built reference one;
     ``overrides`` (--set COMPONENT.PARAMETER=VALUE) apply to every run; the rudder sticks at
@@ -211,13 +257,15 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
             raise UsageError(f"{out}: its rows were computed with another system (digest "
                              f"{before['system_digest']}, now {settings['system_digest']}: the "
                              "FMUs, parameter sets or structure changed); use another --out")
-        if before != settings:
-            raise UsageError(f"{out}: holds a campaign with other settings {before}; use "
-                             "another --out")
+        differences = settings_differences(before, settings)
+        if differences:
+            raise UsageError(f"{out}: " + "; ".join(differences) + "; use another --out")
     settings_file.write_text(json.dumps(settings, indent=2) + "\n")
+    new_file = not table.exists()
     done = _read_done(table)
     todo = [i for i in range(runs) if i not in done]
-    new_file = not table.exists()
+    if not new_file:
+        log(resume_line(table, runs, done))
     bar = _Bar(len(todo), enabled=progress)
     with table.open("a", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
@@ -245,7 +293,7 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                     done[row["run"]] = {k: _cell(row.get(k)) for k in FIELDS}
                     bar.step()
     bar.close()
-    rows = [done[i] for i in sorted(done) if i < runs]
+    rows = [done[i] for i in sorted(done)]  # what campaign.csv holds, also beyond --runs
     plot_campaign(rows, out, no_aftc_too)
     (out / "campaign_summary.json").write_text(
         json.dumps(summarize_campaign(rows, wind_min, wind_max, fault_value_max=fault_value_max),
@@ -253,19 +301,44 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
     return rows
 
 
-def _stats(values: np.ndarray) -> dict | None:
+def resume_line(table: Path, runs: int, done: dict[int, dict]) -> str:
+    """What a resumed campaign finds: 'resuming: 3 of 5 rows done in DIR/campaign.csv', and the
+    rows beyond ``runs`` it keeps (and summarises) when a smaller --runs is asked for."""
+    have = sum(i < runs for i in done)
+    line = f"resuming: {have} of {runs} rows done in {table}"
+    beyond = len(done) - have
+    if beyond:
+        line += (f"; it also holds {beyond} row{'s' * (beyond != 1)} beyond --runs {runs}, kept "
+                 "in campaign_summary.json and campaign.png")
+    if have == runs:
+        line += "; nothing left to compute"
+    return line
+
+
+def _stats(values: np.ndarray, low: bool = False) -> dict | None:
+    """Median, 90th percentile and maximum; with ``low`` (an altitude, whose worst case is the
+    lowest) minimum, 10th percentile and median."""
     v = values[np.isfinite(values)]
     if not len(v):
         return None
+    if low:
+        return {"min": round(float(v.min()), 4), "p10": round(float(np.percentile(v, 10)), 4),
+                "median": round(float(np.median(v)), 4)}
     return {"median": round(float(np.median(v)), 4), "p90": round(float(np.percentile(v, 90)), 4),
             "max": round(float(v.max()), 4)}
 
 
+def _figure_stats(rows: list[dict], key: str) -> dict | None:
+    return _stats(_num(rows, key), low=key.endswith("altitude_m"))
+
+
 def summarize_campaign(rows: list[dict], wind_min: float, wind_max: float,
                        bins: int = 3, fault_value_max: float = 0.0) -> dict:
-    """Counts and the median / 90th percentile / maximum of the row figures, overall, in
-    ``bins`` equal wind bins and, when the stuck angle was drawn, in ``bins`` equal bins of its
-    magnitude (campaign_summary.json). Ground contacts count completed rows with AFTC."""
+    """Counts and statistics of the row figures (median / 90th percentile / maximum; for the
+    lowest altitude after the fault minimum / 10th percentile / median), overall, in ``bins``
+    equal wind bins and, when the stuck angle was drawn, in ``bins`` equal bins of its
+    magnitude; the rows with the largest distance and with the lowest altitude
+    (campaign_summary.json). Ground contacts count completed rows with AFTC."""
     ok = [r for r in rows if r.get("status") == "completed"]
     period = _num(ok, "loop_period_s")
     out = {"rows": len(rows), "completed": len(ok), "failed": len(rows) - len(ok),
@@ -274,9 +347,9 @@ def summarize_campaign(rows: list[dict], wind_min: float, wind_max: float,
            "ground_contacts_with_aftc": int(sum(bool(r.get("ground_contact_time_s"))
                                                 for r in ok))}
     figures = ("detection_delay_s", "avg_distance_m", "max_distance_m", "min_altitude_m",
-               "no_aftc_avg_distance_m", "no_aftc_max_distance_m")
+               "no_aftc_avg_distance_m", "no_aftc_max_distance_m", "no_aftc_min_altitude_m")
     for key in figures:
-        out[key] = _stats(_num(ok, key))
+        out[key] = _figure_stats(ok, key)
     out["detection_delay_loops"] = _stats(_num(ok, "detection_delay_s") / period)
 
     def binned(values: np.ndarray, lo: float, hi: float, name: str) -> list[dict]:
@@ -289,16 +362,22 @@ def summarize_campaign(rows: list[dict], wind_min: float, wind_max: float,
                           "completed": len(inside),
                           "ground_contacts_with_aftc": sum(
                               bool(r.get("ground_contact_time_s")) for r in inside),
-                          **{k: _stats(_num(inside, k)) for k in figures[:3]}})
+                          **{k: _figure_stats(inside, k) for k in figures[:4]}})
         return table
 
-    order = np.argsort(-np.nan_to_num(_num(ok, "max_distance_m"), nan=-np.inf), kind="stable")
-    out["largest_max_distance"] = [  # the rows to look at first, with the command to replay
-        {"run": _run_id(ok[i]), "fault_position": ok[i].get("fault_position"),
-         **{k: _number(ok[i].get(k)) for k in ("wind_mps", "fault_value_deg", "max_distance_m",
-                                               "ground_contact_time_s")},
-         "replay_fault": ok[i].get("replay_fault")}
-        for i in order[:5]]
+    def worst(key: str, lowest: bool) -> list[dict]:  # the rows to look at first, to replay
+        v = _num(ok, key)
+        order = np.argsort(np.nan_to_num(v, nan=np.inf) if lowest
+                           else -np.nan_to_num(v, nan=-np.inf), kind="stable")
+        return [{"run": _run_id(ok[i]), "fault_position": ok[i].get("fault_position"),
+                 **{k: _number(ok[i].get(k)) for k in (
+                     "wind_mps", "fault_value_deg", "max_distance_m", "min_altitude_m",
+                     "ground_contact_time_s")},
+                 "replay_fault": ok[i].get("replay_fault")}
+                for i in order[:5] if np.isfinite(v[i])]
+
+    out["largest_max_distance"] = worst("max_distance_m", lowest=False)
+    out["lowest_min_altitude"] = worst("min_altitude_m", lowest=True)
     out["not_completed"] = [{"run": _run_id(r), "status": r.get("status")}
                             for r in rows if r.get("status") != "completed"][:20]
     out["by_wind"] = binned(_num(ok, "wind_mps"), wind_min, wind_max, "wind_mps")
@@ -405,8 +484,14 @@ def plot_campaign(rows: list[dict], out: Path, no_aftc_too: bool) -> None:
 
 def add_parser(sub) -> None:
     """The `campaign` subcommand."""
-    p = sub.add_parser("campaign", help="paired no-fault/fault runs at random wind and fault "
-                                        "phase, in parallel (Dask)")
+    p = sub.add_parser(
+        "campaign", help="paired no-fault/fault runs at random wind and fault phase, in "
+                         "parallel (Dask)",
+        description="Paired no-fault/fault runs at random wind and fault phase, in parallel "
+                    "(Dask). Rows stream into DIR/campaign.csv; min_altitude_m (and "
+                    "no_aftc_min_altitude_m) is the lowest altitude after the fault. "
+                    "campaign_summary.json and campaign.png describe every row the table holds; "
+                    "rerun with the same settings and --out to resume.")
     p.add_argument("--runs", type=positive(int), default=40, metavar="N", help="rows (default 40)")
     p.add_argument("--workers", type=positive(int), default=2, metavar="N",
                    help="local worker processes (default 2)")
@@ -441,14 +526,15 @@ def run_command(args) -> int:
                  fault_value_max=args.fault_value_max)
     summary = json.loads((Path(args.out) / "campaign_summary.json").read_text())  # as written
 
-    def fig(key: str, unit: str) -> str:
+    def fig(key: str, unit: str, worst: str = "max") -> str:
         st = summary[key]
         if st is None:
             return "-"
-        return f"median {st['median']:.2f} {unit}, max {st['max']:.2f} {unit}"
+        return f"median {st['median']:.2f} {unit}, {worst} {st[worst]:.2f} {unit}"
 
     print(f"{summary['rows']} rows: {summary['completed']} completed, {summary['detected']} "
           f"detected, {summary['false_alarms']} false alarms; detection delay "
-          f"{fig('detection_delay_s', 's')}; max distance {fig('max_distance_m', 'm')}")
+          f"{fig('detection_delay_s', 's')}; max distance {fig('max_distance_m', 'm')}; lowest "
+          f"altitude after the fault {fig('min_altitude_m', 'm', 'min')}")
     print(f"results in {args.out}/ (campaign.csv, campaign_summary.json, campaign.png)")
     return 0 if summary["failed"] == 0 else 1

@@ -23,6 +23,7 @@ from .scratch import mkdtemp
 
 _MATERIALIZED: dict[str, str] = {}
 WORKER_TIMEOUT = 120.0  # s a scheduler without workers is given before the study gives up
+CONNECT_TIMEOUT = 10.0  # s given to reach a --scheduler before the study gives up
 
 
 class ClusterError(RuntimeError):
@@ -55,6 +56,28 @@ def environment_mismatch(local: dict[str, str], workers: dict[str, dict[str, str
     return ""
 
 
+def _connect(scheduler: str):
+    """A Client of ``scheduler``; an unreachable one is a UsageError naming it and the reason
+    after CONNECT_TIMEOUT s (not Dask's 30 s and an OSError)."""
+    import dask
+    from dask.distributed import Client
+
+    from .simulation import UsageError
+
+    try:
+        with dask.config.set({"distributed.comm.timeouts.connect": f"{CONNECT_TIMEOUT}s"}):
+            return Client(scheduler)
+    except (OSError, ValueError) as err:  # refused, unknown host, no answer, bad address
+        reason: BaseException = err
+        for _ in range(20):  # the root cause: ConnectionRefusedError, gaierror, ...
+            reason = reason.__cause__ or reason.__context__ or reason
+        why = getattr(reason, "strerror", None)
+        why = (f"{why} (tried for {CONNECT_TIMEOUT:g} s)" if why else
+               f"no answer within {CONNECT_TIMEOUT:g} s" if isinstance(err, OSError)
+               else " ".join(str(err).split()))
+        raise UsageError(f"cannot reach the Dask scheduler at {scheduler}: {why}") from err
+
+
 @contextlib.contextmanager
 def dask_client(workers: int = 2, scheduler: str | None = None):
     """A dask.distributed Client: to ``scheduler`` if given, else to a fresh LocalCluster."""
@@ -63,7 +86,7 @@ def dask_client(workers: int = 2, scheduler: str | None = None):
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
-        client = Client(scheduler)
+        client = _connect(scheduler)
         try:
             if not client.nthreads():
                 print(f"awes-cosim: waiting for workers to connect to {scheduler} ...",

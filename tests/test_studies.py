@@ -88,16 +88,23 @@ def dask_cluster_processes(tmp_path):
 
 @pytest.fixture(scope="module")
 def campaign(built, tmp_path_factory):
-    """Two rows on a LocalCluster, then resumed to three on a scheduler given by address; every
-    run with half the paper's wind perturbation (--set), the rudder stuck within +/-2 deg."""
+    """Two rows on a LocalCluster, then resumed to three on a scheduler given by address, then
+    called again with --runs 1; every run with half the paper's wind perturbation (--set), the
+    rudder stuck within +/-2 deg. The last item: what each call logged, the rows of the --runs 1
+    call and whether it rewrote campaign.png alike."""
     out = tmp_path_factory.mktemp("campaign")
     kw = {"workers": 2, "seed": 7, "stop_time": 50.0, "fault_after": 20.0, "progress": False,
           "overrides": ("wind.turbulence=0.05",), "fault_value_max": 2.0}
-    first = run_campaign(out, 2, **kw)
+    logs: dict[str, list[str]] = {"first": [], "more": [], "again": []}
+    first = run_campaign(out, 2, **kw, log=logs["first"].append)
     cluster = tmp_path_factory.mktemp("cluster")
     with dask_cluster_processes(cluster) as address:
-        more = run_campaign(out, 3, **{**kw, "scheduler": address})
-    return out, first, more, kw, sorted(os.listdir(cluster / "tmp"))
+        more = run_campaign(out, 3, **{**kw, "scheduler": address}, log=logs["more"].append)
+    plot = (out / "campaign.png").read_bytes()
+    again = run_campaign(out, 1, **kw, log=logs["again"].append)
+    resumed = {"logs": logs, "again": again,
+               "same_plot": (out / "campaign.png").read_bytes() == plot}
+    return out, first, more, kw, sorted(os.listdir(cluster / "tmp")), resumed
 
 
 def test_campaign_streams_rows_and_resumes(campaign):
@@ -121,6 +128,86 @@ def test_campaign_streams_rows_and_resumes(campaign):
     assert summary["detection_delay_s"]["median"] == pytest.approx(delays[1], abs=1e-4)
     assert summary["detection_delay_s"]["max"] == pytest.approx(delays[2], abs=1e-4)
     assert sum(b["completed"] for b in summary["by_wind"]) == 3
+
+
+def test_a_resumed_campaign_says_how_many_rows_were_done(campaign):
+    """A fresh campaign logs no resume line; resuming two rows to three says so, naming the
+    table; the resume line counts rows within --runs and those beyond it apart."""
+    from orchestrator.campaign import resume_line
+
+    out, *_, resumed = campaign
+    assert resumed["logs"]["first"] == []
+    assert resumed["logs"]["more"] == [f"resuming: 2 of 3 rows done in {out / 'campaign.csv'}"]
+    table = Path("c/campaign.csv")
+    assert resume_line(table, 2, {0: {}, 3: {}, 4: {}}) == (  # an interrupted --runs 5
+        "resuming: 1 of 2 rows done in c/campaign.csv; it also holds 2 rows beyond --runs 2, "
+        "kept in campaign_summary.json and campaign.png")
+
+
+def test_a_smaller_runs_keeps_every_row_in_the_summary_and_plot(campaign):
+    """--runs 1 on a folder of three rows: nothing is computed, the output says so, and the
+    summary, the plot and the returned rows still describe all three rows of campaign.csv."""
+    out, _, more, *_, resumed = campaign
+    assert resumed["logs"]["again"] == [
+        f"resuming: 1 of 1 rows done in {out / 'campaign.csv'}; it also holds 2 rows beyond "
+        "--runs 1, kept in campaign_summary.json and campaign.png; nothing left to compute"]
+    assert resumed["again"] == more
+    assert resumed["same_plot"]
+    summary = json.loads((out / "campaign_summary.json").read_text())
+    assert summary["rows"] == 3 and sum(b["completed"] for b in summary["by_wind"]) == 3
+
+
+def test_a_resume_with_other_settings_names_only_those(campaign):
+    """Other --stop-time, --no-aftc-too and --set than the campaign was started with: one line
+    naming those three with the old and new value (not the other settings), and the folder
+    untouched."""
+    from orchestrator.campaign import settings_differences
+    from orchestrator.simulation import UsageError
+
+    out, _, _, kw, *_ = campaign
+    files = {n: (out / n).read_bytes() for n in ("campaign.json", "campaign.csv")}
+    with pytest.raises(UsageError) as err:
+        run_campaign(out, 3, **{**kw, "stop_time": 45.0, "no_aftc_too": True, "overrides": ()})
+    assert str(err.value) == (
+        f"{out}: --stop-time 45 differs from the 50 this campaign was started with; "
+        "--no-aftc-too is given but this campaign was started without it; --set (none) differs "
+        "from the one this campaign was started with (wind.turbulence=0.05); use another --out")
+    assert {n: (out / n).read_bytes() for n in files} == files
+    assert settings_differences(
+        {"system": [], "no_aftc_too": True, "seed": 1, "gone": 3},
+        {"system": ["/s.ssp", "--replace=winch=w.fmu"], "no_aftc_too": False, "seed": 1}) == [
+        "the system (--structure /s.ssp --replace=winch=w.fmu) differs from the one this "
+        "campaign was started with (the built reference system)",
+        "--no-aftc-too is missing but this campaign was started with it",
+        "setting gone None differs from the 3 this campaign was started with"]
+
+
+def test_an_unreachable_scheduler_is_one_line_and_exit_code_2(built, tmp_path, monkeypatch,
+                                                              capsys):
+    """--scheduler at a port nothing listens on: one line naming the address and the reason,
+    exit code 2, after the studies' connect timeout rather than Dask's 30 s."""
+    import re
+    import socket
+
+    from orchestrator import parallel
+    from orchestrator.cli import main
+
+    with socket.socket() as sock:  # a port that was free a moment ago
+        sock.bind(("127.0.0.1", 0))
+        address = f"tcp://127.0.0.1:{sock.getsockname()[1]}"
+    monkeypatch.setattr(parallel, "CONNECT_TIMEOUT", 2.0)
+    t0 = time.monotonic()
+    code = main(["campaign", "--runs", "1", "--scheduler", address, "--out",
+                 str(tmp_path / "c")])
+    elapsed = time.monotonic() - t0
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err and "OSError" not in err, err
+    errors = [line for line in err.splitlines() if line.startswith("awes-cosim: error:")]
+    assert len(errors) == 1, err
+    assert re.fullmatch(rf"awes-cosim: error: cannot reach the Dask scheduler at {address}: "
+                        r"(Connection refused \(tried for 2 s\)|no answer within 2 s)",
+                        errors[0]), errors[0]
+    assert elapsed < 15.0
 
 
 def test_a_failed_task_is_a_row_and_is_recomputed_on_resume(tmp_path):
@@ -150,6 +237,23 @@ def test_a_failed_task_is_a_row_and_is_recomputed_on_resume(tmp_path):
     assert sorted(done) == [0, 2]  # a physical failure is a result; a lost task is not
     with table.open() as f:
         assert [r["run"] for r in csv.DictReader(f)] == ["0", "2"]
+
+
+def test_a_no_fault_run_without_loops_says_so(monkeypatch):
+    """A no-fault run that completes without a loop (summary error None) gives the row status
+    'no-fault run completed: no loops', not '... None', and no fault run."""
+    from orchestrator import campaign
+
+    calls = []
+
+    def run_one(archive, options, columns):
+        calls.append(options["fault"])
+        return {"summary": {"status": "completed", "error": None, "loop_period_s": None,
+                            "false_alarm": False}, "columns": {}}
+
+    monkeypatch.setattr(campaign, "run_one", run_one)
+    row = campaign.pair_task(b"", 0, draw(1, 0, 8.0, 14.0), 45.0, 35.0, False)
+    assert row["status"] == "no-fault run completed: no loops" and calls == ["none"]
 
 
 def test_the_stuck_angle_is_drawn_last_and_carried_by_the_replay():
@@ -225,6 +329,33 @@ def test_campaign_summary_statistics_on_known_rows():
     assert by[2]["max_distance_m"]["max"] == 40.0
 
 
+def test_campaign_summary_takes_the_lowest_altitude_as_the_worst():
+    """The lowest altitude after the fault (with and without AFTC) gets minimum, 10th percentile
+    and median, overall and per wind bin; the five lowest rows are listed lowest first, and
+    the rows of largest distance carry their altitude too."""
+    from orchestrator.campaign import summarize_campaign
+
+    rows = [{"run": str(i), "status": "completed", "wind_mps": str(w), "max_distance_m": str(m),
+             "min_altitude_m": str(h), "no_aftc_min_altitude_m": str(h - 20),
+             "replay_fault": f"awes-cosim run {i}"}
+            for i, (w, m, h) in enumerate(((8.0, 10.0, 60.0), (9.0, 40.0, 50.0),
+                                           (10.0, 20.0, 30.0), (13.0, 30.0, 70.0),
+                                           (14.0, 5.0, 45.0), (11.0, 7.0, 55.0)))]
+    rows.append({"run": "6", "status": "fault run failed: x", "wind_mps": "9",
+                 "min_altitude_m": "1"})
+    s = summarize_campaign(rows, 8.0, 14.0, bins=3)
+    assert s["min_altitude_m"] == {"min": 30.0, "p10": 37.5, "median": 52.5}
+    assert s["no_aftc_min_altitude_m"] == {"min": 10.0, "p10": 17.5, "median": 32.5}
+    assert s["max_distance_m"]["max"] == 40.0 and "min" not in s["max_distance_m"]
+    assert [b["min_altitude_m"]["min"] for b in s["by_wind"]] == [50.0, 30.0, 45.0]
+    assert [r["run"] for r in s["lowest_min_altitude"]] == [2, 4, 1, 5, 0]
+    assert s["lowest_min_altitude"][0]["replay_fault"] == "awes-cosim run 2"
+    assert s["largest_max_distance"][0] == {
+        "run": 1, "fault_position": None, "wind_mps": 9.0, "fault_value_deg": None,
+        "max_distance_m": 40.0, "min_altitude_m": 50.0, "ground_contact_time_s": None,
+        "replay_fault": "awes-cosim run 1"}
+
+
 def test_a_campaign_row_replays_alone(campaign):
     """Run 0's two recorded `awes-cosim run` commands (carrying the campaign's --set and the
     row's stuck angle) give the same detection delay and distances."""
@@ -232,7 +363,7 @@ def test_a_campaign_row_replays_alone(campaign):
 
     from orchestrator.cli import main
 
-    out, first, _, kw, _ = campaign
+    out, first, _, kw, *_ = campaign
     row = first[0]
     assert draw(kw["seed"], 0, 8.0, 14.0)["seed"] == int(row["seed"])
     for command in (row["replay_reference"], row["replay_fault"]):
@@ -248,6 +379,8 @@ def test_a_campaign_row_replays_alone(campaign):
                                                                  rel=1e-5)
     assert fault["max_distance_to_reference_m"] == pytest.approx(float(row["max_distance_m"]),
                                                                  rel=1e-5)
+    assert fault["min_altitude_after_fault_m"] == pytest.approx(float(row["min_altitude_m"]),
+                                                                rel=1e-5)
     again = distance_to_reference(load_results(out / "replay_0_fault" / "results.csv"),
                                   load_results(out / "replay_0_no_fault" / "results.csv"),
                                   float(row["fault_time_s"]), float(row["loop_period_s"]))
@@ -257,7 +390,7 @@ def test_a_campaign_row_replays_alone(campaign):
 def test_cluster_workers_leave_no_files_behind(campaign):
     """The `dask worker` process ran with its own temporary folder: after it stops, the copies
     of the system and the extracted FMUs it held are gone (only Dask's scratch space is left)."""
-    leftovers = campaign[-1]
+    leftovers = campaign[4]
     assert "dask-scratch-space" in leftovers  # the worker did use this folder
     assert [n for n in leftovers if n != "dask-scratch-space"] == []
 
