@@ -19,11 +19,16 @@ DEG = 180.0 / math.pi
 def _events(summary: dict) -> list[tuple[float, str, dict]]:
     """(time, label, style) of the fault and its detection, as every plot marks them."""
     out = []
-    if summary.get("fault"):
-        out.append((summary["fault"]["time_s"], "fault", {"color": "tab:red", "ls": "--"}))
+    end = summary.get("sim_time_s")
+    fault = summary.get("fault")
+    if fault and (end is None or fault["time_s"] <= end):  # not a fault after the end
+        out.append((fault["time_s"], "fault", {"color": "tab:red", "ls": "--"}))
     if summary.get("fault_detected_time_s") is not None:
         out.append((summary["fault_detected_time_s"], "detected",
                     {"color": "tab:purple", "ls": ":"}))
+    if summary.get("ground_contact_time_s") is not None:
+        out.append((summary["ground_contact_time_s"], "ground contact",
+                    {"color": "black", "ls": "-"}))
     return out
 
 
@@ -40,8 +45,10 @@ def _finish(ax, summary: dict, ylabel: str, title: str, xlim=None) -> None:
 
 
 def _series(res, summary, out: Path, name: str, ylabel: str, curves, title: str,
-            hlines=()) -> Path:
+            hlines=(), shade: tuple[float | None, str] | None = None) -> Path:
     fig, ax = plt.subplots(figsize=(9, 3.2), constrained_layout=True)
+    if shade is not None and shade[0] is not None:  # (until, label): a span from the start
+        ax.axvspan(float(res["time"][0]), shade[0], color="0.9", label=shade[1])
     for y, label, style in curves:
         ax.plot(res["time"], y, style, lw=1.0, label=label)
     for value, label, style in hlines:
@@ -132,11 +139,11 @@ def trajectory_3d(runs: list[tuple[np.ndarray, str, dict]], path: Path, title: s
             ax.plot(xs, ys, zs, color="0.3", lw=1.0, ls="--", marker=".", ms=3,
                     label=f"tether at t = {times} s" if n == 0 else None)
     track = tether_from if tether_from is not None else runs[0][0]
-    marker = {"fault": "X", "detected": "D"}
+    marker = {"fault": "X", "detected": "D", "ground contact": "v"}
     for t, label, style in _events(summary or {}):
         if t > track["time"][-1]:  # a fault after the end of the run is not injected
             continue
-        i = int(np.searchsorted(track["time"], t))
+        i = min(int(np.searchsorted(track["time"], t)), len(track["time"]) - 1)
         ax.scatter([track["aircraft.x"][i]], [track["aircraft.y"][i]], [-track["aircraft.z"][i]],
                    color=style["color"], marker=marker[label], s=60, depthshade=False,
                    label=f"{label} ({t:.2f} s)", zorder=5)
@@ -179,6 +186,8 @@ def plot_run(res: np.ndarray, summary: dict, out: Path) -> list[Path]:
     paths.append(_series(res, summary, out, "residual", "R_2-norm (rad/s^2)",
                          [(res["controller.residual_norm"], "raw", "-"),
                           (res["controller.residual_filtered"], "filtered", "-")],
-                         "Fault-detection residual", hlines=[(10.0, "threshold", "-.")]))
+                         "Fault-detection residual",
+                         hlines=[(summary.get("residual_threshold"), "threshold", "-.")],
+                         shade=(summary.get("detector_armed_s"), "detector not armed yet")))
     paths.append(rotor_speeds(res, summary, out))
     return paths

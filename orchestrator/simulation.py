@@ -401,6 +401,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         "fault": fault,
         "aftc_enabled": bool(_param(params, "controller", "aftc_enabled", slaves, True)),
         "detector_armed_s": _param(params, "controller", "arm_time", slaves),
+        "residual_threshold": _param(params, "controller", "residual_threshold", slaves),
         "algorithm": mopt.algorithm,
         "step_s": mopt.step,
         "order": master.order,
