@@ -217,9 +217,11 @@ def _forget(entry: Path, alias: str) -> None:
 
 
 def build_fmus(dest: Path | None = None, names: list[str] | None = None) -> list[Path]:
-    """Build the FMUs (all, or those named) into ``dest`` (default build/fmus)."""
+    """Build the FMUs (all, or those named) into ``dest`` (default build/fmus); the rotor tables
+    are cached beside it (``dest/../cache``), so a build elsewhere leaves build/ alone."""
     dest = dest or BUILD_DIR / "fmus"
-    return [build_fmu(s, dest) for s in FMUS if names is None or s.name in names]
+    return [build_fmu(s, dest, dest.parent / "cache") for s in FMUS
+            if names is None or s.name in names]
 
 
 def pack_ssp(ssd: Path, fmu_dir: Path, dest: Path) -> Path:
