@@ -10,7 +10,10 @@ tables:
 2. per fault point: the flight condition from 1 s after detection to the end of that window,
    against the same window of the no-failure run;
 3. the roll and yaw moment balance in that window at the bottom point: the terms of eq (9),
-   the surfaces and the rotors, averaged.
+   the surfaces and the rotors, averaged;
+4. per fault point, the recovery as Fig 13 shows it: the largest desired yaw moment M_d,z in
+   the first 3 s after detection and its median peak per loop-half afterwards, the largest rotor
+   yaw moment, and the share of steps after detection in each saturation case of Fig 7.
 
     python docs/aftc_breakdown.py                                  # about 30 s
     python docs/aftc_breakdown.py --set aircraft.motor_tau=0.02    # a variant (all runs)
@@ -160,6 +163,23 @@ def report(overrides: list[str]) -> None:
         print(f"| {name} | " + " | ".join(f"{m[k]:.1f}" for k in (
             "l_beta", "l_p", "l_r", "l_surfaces", "l_rotors",
             "n_beta", "n_p", "n_r", "n_surfaces", "n_rotors")) + " |")
+
+    print("\n| point | M_d,z max, first 3 s after detection (N m) | M_d,z peaks later, median "
+          "(N m) | rotor yaw moment max (N m) | steps after detection in saturation case "
+          "0 / 1 / 2 / 3 (%) |")
+    print("|---|---|---|---|---|")
+    for label, p in POINTS:
+        res, t_det = runs[p].results, runs[p].summary["fault_detected_time_s"]
+        t, mdz = res["time"], res["controller.desired_moment_z"]
+        first = (t >= t_det) & (t <= t_det + 3.0)
+        later = t > t_det + 3.0
+        half = 0.5 * period  # one peak of |M_d,z| per half loop
+        peaks = [float(np.abs(mdz[later & (t >= a) & (t < a + half)]).max())
+                 for a in np.arange(t_det + 3.0, float(t[-1]) - half, half)]
+        case = res["controller.saturation_case"][t >= t_det]
+        shares = " / ".join(f"{100.0 * np.mean(np.rint(case) == k):.1f}" for k in range(4))
+        print(f"| {label} {p} | {np.abs(mdz[first]).max():.1f} | {np.median(peaks):.1f} | "
+              f"{np.abs(res['aircraft.rotor_moment_z'][t >= t_det]).max():.1f} | {shares} |")
 
 
 if __name__ == "__main__":

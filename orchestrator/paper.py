@@ -219,8 +219,10 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
               "loop_period_s": summary["loop_period_s"], "fault_points_s": points["project"],
               "no_failure": {k: summary[k] for k in (
                   "false_alarm", "max_residual_filtered_before_fault", "loops_completed",
-                  "mean_radius_m", "radius_rms_error_m", "mean_ground_tether_force_N",
-                  "min_altitude_m", "min_altitude_after_first_loop_m")},
+                  "max_residual_filtered_armed", "mean_radius_m", "radius_rms_error_m",
+                  "mean_ground_tether_force_N", "mean_reel_out_speed_mps",
+                  "mean_mechanical_power_W", "min_altitude_m",
+                  "min_altitude_after_first_loop_m")},
               "rows": table, "errata": errata, "wall_time_s": time.perf_counter() - wall0}
     _write_tables(out, tables)
     from .paper_figures import draw_all

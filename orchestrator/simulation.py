@@ -418,7 +418,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         res, radius=float(_param(params, "controller", "radius", slaves, math.nan)),
         h_min=float(_param(params, "controller", "h_min", slaves, math.nan)),
         force_ref=float(_param(params, "controller", "force_ref", slaves, math.nan)),
-        fault=fault))
+        fault=fault, armed_from=summary["detector_armed_s"]))
     if reference is not None:
         summary.update(reference_distances(res, reference, fault))
     if not opt.keep_files:

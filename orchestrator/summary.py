@@ -46,7 +46,7 @@ AWES_COLUMNS = ("controller.pos_L", "controller.pos_M", "controller.distance",
 
 
 def summarize(res: np.ndarray, *, radius: float, h_min: float, force_ref: float,
-              fault: dict | None) -> dict:
+              fault: dict | None, armed_from: float | None = None) -> dict:
     """The run's figures (SI units, rotor speeds in rpm); {} for a system without the AWES
     components (a user's own structure still runs, it just gets no traction-phase figures)."""
     if any(c not in res.dtype.names for c in AWES_COLUMNS):
@@ -98,6 +98,9 @@ def summarize(res: np.ndarray, *, radius: float, h_min: float, force_ref: float,
     out["max_rotor_speed_rpm"] = float(rotors.max() * RPM) if n else 0.0
     out["max_residual_filtered_before_fault"] = float(
         res["controller.residual_filtered"][:end].max()) if end else None
+    armed = (t >= armed_from)[:end] if armed_from is not None else np.zeros(end, bool)
+    out["max_residual_filtered_armed"] = float(  # the margin the detector has: armed, no fault
+        res["controller.residual_filtered"][:end][armed].max()) if armed.any() else None
     return out
 
 

@@ -11,6 +11,11 @@ Sign conventions (body axes x forward, y right, z down):
   rotation about +z body (clockwise seen from above) and -1 for counter-clockwise. The reaction
   torque of the aerodynamic torque Q on the airframe is -spin * Q about z.
 
+R_p = 0.3841 m is used as the radius, as Table 2 labels it and eqs (2)-(5) use it (the paper's
+nomenclature and eq (3)'s text call it the blade's total length, a diameter; docs/results.md says
+why the paper's result needs this reading). Not modelled, as in the paper: the rotor's rolling
+moment and in-plane drag in edgewise flow and the reaction torque of spinning up.
+
 The thrust and induced velocity come from equating momentum theory, eqs (2)-(3), with blade-element
 theory, eq (4). Both are proportional to rho, so v_i does not depend on rho and T scales with it;
 the tables still carry h as the paper's fifth input.
