@@ -79,6 +79,31 @@ def test_an_fmu_rejects_an_out_of_range_parameter_in_any_tool(built, tmp_path):
     assert "mass = 0 kg: must be above 0" in out.stdout
 
 
+def test_the_fmus_run_where_the_project_cannot_be_imported(built, tmp_path):
+    """What another tool has: each FMU runs 1 s under plain fmpy in a process where importing
+    the project's packages (fmus, orchestrator) fails, from another folder, so the FMUs carry
+    every piece of their code and data themselves."""
+    fmus = [str(built[f"fmu:{n}"]) for n in NAMES]
+    script = (
+        "import importlib.abc, sys\n"
+        "class Block(importlib.abc.MetaPathFinder):\n"
+        "    def find_spec(self, name, path, target=None):\n"
+        "        if name.split('.')[0] in ('fmus', 'orchestrator'):\n"
+        "            raise ImportError('the FMU imported ' + name)\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "import fmpy\n"
+        f"for fmu in {fmus!r}:\n"
+        "    res = fmpy.simulate_fmu(fmu, stop_time=1.0, step_size=0.01,\n"
+        "                            fmi_type='CoSimulation')\n"
+        "    print(fmu.rsplit('/', 1)[-1], len(res), flush=True)\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=300, cwd=tmp_path, env={**os.environ, "TMPDIR": str(tmp_path)})
+    assert out.returncode == 0, out.stdout + out.stderr
+    lines = [ln.split() for ln in out.stdout.splitlines()]
+    assert [ln[0] for ln in lines] == [f"{n}.fmu" for n in NAMES], out.stdout
+    assert all(int(ln[1]) > 100 for ln in lines), out.stdout  # 1 s of output points
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_each_fmu_documents_itself_for_other_tools(built, name):
     """documentation/index.html (FMI 2.0 section 2.3): the docstring of the FMU's module, the
