@@ -178,7 +178,8 @@ def report(overrides: list[str]) -> None:
                  for a in np.arange(t_det + 3.0, float(t[-1]) - half, half)]
         case = res["controller.saturation_case"][t >= t_det]
         shares = " / ".join(f"{100.0 * np.mean(np.rint(case) == k):.1f}" for k in range(4))
-        print(f"| {label} {p} | {np.abs(mdz[first]).max():.1f} | {np.median(peaks):.1f} | "
+        later_peaks = f"{np.median(peaks):.1f}" if peaks else "- (run ended)"
+        print(f"| {label} {p} | {np.abs(mdz[first]).max():.1f} | {later_peaks} | "
               f"{np.abs(res['aircraft.rotor_moment_z'][t >= t_det]).max():.1f} | {shares} |")
 
 

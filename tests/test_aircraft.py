@@ -342,14 +342,66 @@ def test_rotor_moments_follow_eq_10_and_the_spin_directions(rotor_tables):
     for i, (pos, spin) in enumerate(zip(layout.positions(), layout.spins, strict=True)):
         om = [0.0] * 4
         om[i] = 4000 * RPM
-        thrust, torque, m = rs.forces((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), om, 0.0, 1.225)
+        thrust, torque, m, _ = rs.forces((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), om, 0.0, 1.225)
         assert thrust[i] > 50.0 and torque[i] > 0.0
         assert all(thrust[j] == 0.0 and torque[j] == 0.0 for j in range(4) if j != i)
         expected = np.cross(pos, (0.0, 0.0, -thrust[i]))
         expected[2] = -spin * torque[i]
         assert np.allclose(m, expected, rtol=1e-12, atol=1e-12)
     stopped = rs.forces((40.0, 0.0, 5.0), (0.1, 0.2, 0.3), [0.0] * 4, 0.0, 1.225)
-    assert not np.any(stopped[0]) and not np.any(stopped[1]) and not np.any(stopped[2])
+    assert not any(np.any(part) for part in stopped)
+
+
+def test_edgewise_loads_are_the_blade_element_integrals():
+    """H and M of rotor.edgewise_loads against a direct quadrature over radius and azimuth of
+    the blade elements: lift 1/2 rho a c (theta U_T^2 - U_P U_T), profile drag
+    1/2 rho c C_d0 U_T^2, U_T = Omega r + V sin(psi); H = mean of b * int (drag + lift U_P/U_T)
+    sin(psi) dr, M = mean of b * int lift r sin(psi) dr. Zero without edgewise speed or spin."""
+    from fmus.common.rotor import edgewise_loads
+
+    p = RotorParams()
+    rho, omega, vx, vy, vz, v_i = 1.2, 4000 * RPM, 30.0, -8.0, 2.0, 5.5
+    speed, u_p = math.hypot(vx, vy), v_i - vz
+    r = np.linspace(0.0, p.radius, 2001)
+    psi = np.linspace(0.0, 2.0 * math.pi, 721)[:-1]
+    rr, pp = np.meshgrid(r, psi)
+    theta = p.theta0 + p.theta1 * rr / p.radius
+    u_t = omega * rr + speed * np.sin(pp)
+    lift = 0.5 * rho * p.lift_slope * p.chord * (theta * u_t**2 - u_p * u_t)
+    inplane = 0.5 * rho * p.chord * p.cd0 * u_t**2 + \
+        0.5 * rho * p.lift_slope * p.chord * (theta * u_t * u_p - u_p**2)  # lift * U_P / U_T
+    h = p.blades * np.trapezoid(inplane * np.sin(pp), r, axis=1).mean()
+    m = p.blades * np.trapezoid(lift * rr * np.sin(pp), r, axis=1).mean()
+    drag, roll = edgewise_loads(vx, vy, vz, v_i, omega, rho, p)
+    assert drag == pytest.approx(h, rel=1e-6) and roll == pytest.approx(m, rel=1e-6)
+    assert drag > 0.0 and roll > 0.0
+    assert edgewise_loads(0.0, 0.0, -3.0, v_i, omega, rho, p) == (0.0, 0.0)
+    assert edgewise_loads(vx, vy, vz, v_i, 0.0, rho, p) == (0.0, 0.0)
+
+
+def test_edgewise_loads_roll_towards_the_retreating_side(rotor_tables):
+    """A rotor turning counter-clockwise seen from above (spin -1, as a US helicopter's) moving
+    forward advances on the right: its hub moment rolls left (negative), its drag points aft;
+    the clockwise rotor rolls right. Four rotors at one speed cancel the rolling moments
+    (diagonal pairs turn opposite ways) and the symmetric drags give no yaw. Off by default."""
+    layout = RotorLayout()
+    on = RotorSet(rotor_tables, layout, edgewise=True)
+    v_rel = (40.0, 0.0, 0.0)
+    for i in range(4):
+        om = [0.0] * 4
+        om[i] = 4000 * RPM
+        _, _, m, f = on.forces(v_rel, (0.0, 0.0, 0.0), om, 0.0, 1.225)
+        _, _, m_off, f_off = RotorSet(rotor_tables, layout).forces(v_rel, (0.0, 0.0, 0.0), om,
+                                                                    0.0, 1.225)
+        assert f_off == (0.0, 0.0) and not np.allclose(m, m_off)
+        assert f[0] < 0.0 and f[1] == 0.0
+        assert np.sign(m[0] - m_off[0]) == layout.spins[i]  # spin -1 rolls left
+        y = layout.positions()[i][1]
+        assert m[2] - m_off[2] == pytest.approx(-y * f[0], rel=1e-12)  # r x F of the drag
+    _, _, m, f = on.forces(v_rel, (0.0, 0.0, 0.0), [4000 * RPM] * 4, 0.0, 1.225)
+    _, _, m_off, _ = RotorSet(rotor_tables, layout).forces(v_rel, (0.0, 0.0, 0.0),
+                                                           [4000 * RPM] * 4, 0.0, 1.225)
+    assert np.allclose(m, m_off, atol=1e-9) and f[0] < 0.0
 
 
 def test_gyroscopic_moment_of_eq_7(rotor_tables):
@@ -365,8 +417,8 @@ def test_gyroscopic_moment_of_eq_7(rotor_tables):
     with_inertia = RotorSet(rotor_tables, layout)
     without = RotorSet(rotor_tables, layout)
     without.params = dataclasses.replace(p, inertia=0.0)
-    _, _, m1 = with_inertia.forces((30.0, 1.0, 3.0), tuple(rates), speeds, 50.0, 1.2)
-    _, _, m0 = without.forces((30.0, 1.0, 3.0), tuple(rates), speeds, 50.0, 1.2)
+    _, _, m1, _ = with_inertia.forces((30.0, 1.0, 3.0), tuple(rates), speeds, 50.0, 1.2)
+    _, _, m0, _ = without.forces((30.0, 1.0, 3.0), tuple(rates), speeds, 50.0, 1.2)
     h = sum(s * p.inertia * w for s, w in zip(layout.spins, speeds, strict=True))
     assert np.allclose(np.subtract(m1, m0), -np.cross(rates, (0.0, 0.0, h)), atol=1e-12)
 

@@ -28,6 +28,9 @@ class Aircraft(AwesSlave):
         par("g", "parameter", d.g, "m/s2", "Gravitational acceleration", minimum=0.0)
         par("aero_enabled", "parameter", True, description="Aerodynamic forces and moments on")
         par("rotors_enabled", "parameter", True, description="Rotor forces and moments on")
+        par("rotor_edgewise_loads", "parameter", False,
+            description="Rotor in-plane drag and hub rolling moment in edgewise flow (not in "
+                        "the paper; rotor.edgewise_loads)")
         declare_rotor_parameters(self)
         par("motor_tau", "parameter", d.motor_tau, "s", "Rotor speed first-order lag",
             positive=True)
@@ -116,7 +119,8 @@ class Aircraft(AwesSlave):
         rp = rotor_params(self)
         tables = self.cached(("rotor", rp),
                              lambda: load_or_build(data / "rotor_tables.npz", rp))
-        rotors = RotorSet(tables, RotorLayout(self.x_p, self.y_p))
+        rotors = RotorSet(tables, RotorLayout(self.x_p, self.y_p),
+                          edgewise=bool(self.rotor_edgewise_loads))
         self.model = AircraftModel(params, aero, rotors)
         attitude = quat.from_euler(self.initial_roll, self.initial_pitch, self.initial_yaw)
         self.state = initial_state(

@@ -156,8 +156,11 @@ class AircraftModel:
         rotor_m = (0.0, 0.0, 0.0)
         thrust = torque = (0.0, 0.0, 0.0, 0.0)
         if P.rotors_enabled and self.rotors is not None and max(omegas) > 0.0:
-            thrust, torque, rotor_m = self.rotors.forces(v_rel, (pr, qr, rr), omegas, h, rho)
+            thrust, torque, rotor_m, inplane = self.rotors.forces(v_rel, (pr, qr, rr), omegas,
+                                                                  h, rho)
             fz -= sum(thrust)  # F_Pz = -(T1 + T2 + T3 + T4)
+            fx += inplane[0]  # zero unless the rotors' edgewise loads are on
+            fy += inplane[1]
             mx += rotor_m[0]
             my += rotor_m[1]
             mz += rotor_m[2]

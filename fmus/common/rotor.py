@@ -13,8 +13,9 @@ Sign conventions (body axes x forward, y right, z down):
 
 R_p = 0.3841 m is used as the radius, as Table 2 labels it and eqs (2)-(5) use it (the paper's
 nomenclature and eq (3)'s text call it the blade's total length, a diameter; docs/results.md says
-why the paper's result needs this reading). Not modelled, as in the paper: the rotor's rolling
-moment and in-plane drag in edgewise flow and the reaction torque of spinning up.
+why the paper's result needs this reading). Not in the paper, and off by default: the rotor's
+rolling moment and in-plane drag in edgewise flow (:func:`edgewise_loads`); not modelled: the
+reaction torque of spinning up.
 
 The thrust and induced velocity come from equating momentum theory, eqs (2)-(3), with blade-element
 theory, eq (4). Both are proportional to rho, so v_i does not depend on rho and T scales with it;
@@ -113,6 +114,34 @@ def rotor_torque(thrust, v_i, vx, vy, vz, omega, rho, prm: RotorParams):
     p_profile = (rho * prm.cd0 * prm.blades * prm.chord * omega * prm.radius**2 / 8.0
                  * ((omega * prm.radius) ** 2 + vx * vx + vy * vy))
     return (p_induced + p_profile) / omega
+
+
+def edgewise_loads(vx: float, vy: float, vz: float, v_i: float, omega: float, rho: float,
+                   prm: RotorParams) -> tuple[float, float]:
+    """In-plane drag H (N) and hub rolling moment M (N m) of a rotor in edgewise flow; not in
+    the paper (``rotor_edgewise_loads`` switches them on).
+
+    Blade-element theory for rigid, untilted blades with the paper's uniform inflow and linear
+    twist, averaged over a revolution (e.g. Johnson, Helicopter Theory, ch. 5), with
+    U_T = Omega r + V sin(psi) and U_P = v_i - v_z:
+
+        H = b rho c C_d0 Omega V R^2 / 4 + b rho a c U_P V R (th0 + th1/2) / 4
+        M = b rho a c V / 2 [Omega R^3 (th0/3 + th1/4) - U_P R^2 / 4]
+
+    V = |(v_x, v_y)| is the hub's edgewise speed relative to the air. H acts against it; M rolls
+    the rotor towards its retreating side (see :meth:`RotorSet.forces`). Reverse flow on the
+    retreating blade is neglected, as in eq (4).
+    """
+    speed = math.hypot(vx, vy)
+    if omega <= 0.0 or speed == 0.0:
+        return 0.0, 0.0
+    R, b, c, a = prm.radius, prm.blades, prm.chord, prm.lift_slope
+    u_p = v_i - vz
+    drag = b * rho * c * prm.cd0 * omega * speed * R**2 / 4.0 + \
+        b * rho * a * c * u_p * speed * R * (prm.theta0 + 0.5 * prm.theta1) / 4.0
+    roll = b * rho * a * c * speed / 2.0 * (omega * R**3 * (prm.theta0 / 3.0 + prm.theta1 / 4.0)
+                                           - u_p * R**2 / 4.0)
+    return drag, roll
 
 
 def gyroscopic_moment(p: float, q: float, r: float, spin: float, omega: float,
@@ -322,17 +351,22 @@ def load_or_build(path: Path, params: RotorParams) -> RotorTables:
 class RotorSet:
     """The four rotors of one aircraft: tables, layout and eqs (1), (5), (7), (10)."""
 
-    def __init__(self, tables: RotorTables, layout: RotorLayout):
+    def __init__(self, tables: RotorTables, layout: RotorLayout, edgewise: bool = False):
         self.tables = tables
         self.params = tables.params
         self.layout = layout
+        self.edgewise = edgewise  # add :func:`edgewise_loads` (not in the paper)
 
     def forces(self, v_rel, rates, omegas, h: float, rho: float):
-        """Thrusts T_i (N), torques Q_i (N m) and the total moment eq (10) + eq (7) (N m).
+        """Thrusts T_i (N), torques Q_i (N m), the total moment eq (10) + eq (7) (N m) and the
+        in-plane force (N, body x and y; zero unless ``edgewise``).
 
         v_rel is the aircraft's velocity relative to the air in body axes, rates (p, q, r).
-        Returns (T, Q, (Mx, My, Mz)) with T and Q as tuples of floats. Scalar arithmetic after
-        the table lookup: numpy's per-call cost outweighs four rotors' worth of work.
+        Returns (T, Q, (Mx, My, Mz), (Fx, Fy)) with T and Q as tuples of floats. With
+        ``edgewise`` each rotor adds -H along its hub's edgewise velocity e (at the hub: r x F
+        about the CG) and the hub moment spin M e: the advancing blade, on the side where the
+        blades move along e, lifts more. Scalar arithmetic after the table lookup: numpy's
+        per-call cost outweighs four rotors' worth of work.
         """
         v_p = hub_velocities(v_rel, rates, self.layout)
         t_tab, vi_tab = self.tables.lookup(v_p, np.asarray(omegas, float), h)
@@ -354,4 +388,18 @@ class RotorSet:
             gx, gy, _ = gyroscopic_moment(*rates, s, float(o), prm)
             mx += gx
             my += gy
-        return tuple(thrust), tuple(torque), (mx, my, mz)
+        fx = fy = 0.0
+        if self.edgewise:
+            for s, om, v_i, (vx, vy, vz), (x, y, _) in zip(
+                    self.layout.spins, omegas, vi_tab.tolist(), v_p.tolist(),
+                    self.layout.positions(), strict=True):
+                drag, roll = edgewise_loads(vx, vy, vz, v_i, om, rho, prm)
+                if drag == 0.0 and roll == 0.0:
+                    continue
+                ex, ey = vx / math.hypot(vx, vy), vy / math.hypot(vx, vy)
+                fx -= drag * ex
+                fy -= drag * ey
+                mx += s * roll * ex
+                my += s * roll * ey
+                mz += x * (-drag * ey) - y * (-drag * ex)  # r x F, hubs in the CG's plane
+        return tuple(thrust), tuple(torque), (mx, my, mz), (fx, fy)
