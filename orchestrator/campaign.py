@@ -257,6 +257,9 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
             raise UsageError(f"{out}: its rows were computed with another system (digest "
                              f"{before['system_digest']}, now {settings['system_digest']}: the "
                              "FMUs, parameter sets or structure changed); use another --out")
+        recorded = json.loads(settings_file.read_text())
+        if recorded.get("system_digest") == settings["system_digest"]:
+            before["system"] = settings["system"]  # the same system by content, named otherwise
         differences = settings_differences(before, settings)
         if differences:
             raise UsageError(f"{out}: " + "; ".join(differences) + "; use another --out")

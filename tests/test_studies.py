@@ -182,6 +182,21 @@ def test_a_resume_with_other_settings_names_only_those(campaign):
         "setting gone None differs from the 3 this campaign was started with"]
 
 
+def test_a_resume_may_name_the_same_system_otherwise(campaign):
+    """The built reference system given as --structure build/ssp/SystemStructure.ssp: the same
+    content digest as the default, so the campaign resumes (nothing left to compute) and keeps
+    its rows; another system is still refused."""
+    from orchestrator.build import BUILD_DIR
+    from orchestrator.simulation import UsageError
+
+    out, _, more, kw, *_ = campaign
+    built_ssp = BUILD_DIR / "ssp"
+    rows = run_campaign(out, 3, **{**kw, "structure": str(built_ssp / "SystemStructure.ssp")})
+    assert rows == more
+    with pytest.raises(UsageError, match="its rows were computed with another system"):
+        run_campaign(out, 3, **{**kw, "structure": str(built_ssp / "no_aftc.ssp")})
+
+
 def test_an_unreachable_scheduler_is_one_line_and_exit_code_2(built, tmp_path, monkeypatch,
                                                               capsys):
     """--scheduler at a port nothing listens on: one line naming the address and the reason,
