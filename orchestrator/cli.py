@@ -152,7 +152,10 @@ def report(s: dict, out_dir: Path) -> str:
     """A few lines a person reads after a run."""
     def f(key, fmt="{:.1f}", unit=" m"):
         v = s.get(key)
-        return "n/a" if v is None else fmt.format(v + 0.0) + unit  # + 0.0: no "-0.0"
+        if v is None:
+            return "n/a"
+        text = fmt.format(v)
+        return (text[1:] if text.startswith("-") and float(text) == 0.0 else text) + unit
 
     lines = [f"status {s['status']}: {s['sim_time_s']:.6g} s simulated in "
              f"{s['wall_time_s']:.1f} s ({f('real_time_factor', unit='x')} real time)"]

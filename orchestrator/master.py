@@ -439,9 +439,10 @@ class Master:
                                     np.array([e[3] for e in entries]),
                                     np.full(k, np.nan), np.full(k, np.nan))
         # communication points start + k h, the last one the stop time itself: a stop time that
-        # is not a whole number of steps gets a shorter last step (within 1e-6 h it is stretched)
+        # is not a whole number of steps gets a shorter last step (one stretched by at most
+        # 1e-9 h, as much as an FMU's own tolerance on the step, when it lies that close)
         span = (options.stop_time - options.start_time) / options.step
-        self.n_steps = max(1, math.ceil(span - 1e-6))
+        self.n_steps = max(1, math.ceil(span - 1e-9))
         self.k = 0
         self.time = options.start_time
 

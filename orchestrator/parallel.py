@@ -68,10 +68,11 @@ def _connect(scheduler: str):
         with dask.config.set({"distributed.comm.timeouts.connect": f"{CONNECT_TIMEOUT}s"}):
             return Client(scheduler)
     except (OSError, ValueError) as err:  # refused, unknown host, no answer, bad address
-        reason: BaseException = err
-        for _ in range(20):  # the root cause: ConnectionRefusedError, gaierror, ...
-            reason = reason.__cause__ or reason.__context__ or reason
-        why = getattr(reason, "strerror", None)
+        chain, e = [], err
+        while e is not None and len(chain) < 20:  # refused, unknown host: the OS's own words
+            chain.append(e)
+            e = e.__cause__ or e.__context__
+        why = next((x.strerror for x in chain if getattr(x, "strerror", None)), None)
         why = (f"{why} (tried for {CONNECT_TIMEOUT:g} s)" if why else
                f"no answer within {CONNECT_TIMEOUT:g} s" if isinstance(err, OSError)
                else " ".join(str(err).split()))

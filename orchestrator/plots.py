@@ -48,7 +48,8 @@ def _series(res, summary, out: Path, name: str, ylabel: str, curves, title: str,
             hlines=(), shade: tuple[float | None, str] | None = None) -> Path:
     fig, ax = plt.subplots(figsize=(9, 3.2), constrained_layout=True)
     if shade is not None and shade[0] is not None:  # (until, label): a span from the start
-        ax.axvspan(float(res["time"][0]), shade[0], color="0.9", label=shade[1])
+        ax.axvspan(float(res["time"][0]), min(shade[0], float(res["time"][-1])), color="0.9",
+                   label=shade[1])
     for y, label, style in curves:
         ax.plot(res["time"], y, style, lw=1.0, label=label)
     for value, label, style in hlines:

@@ -329,8 +329,11 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         if opt.scenario_file:
             events += scen.load(opt.scenario_file)
         runner = scen.ScenarioRunner(events, master, structure.units)
-        fault = scheduled_fault(runner.events, params, slaves, mopt.start_time)
-        _check_run(mopt, fault, params, slaves)
+        fault = scheduled_fault(runner.events, params, slaves, mopt.start_time,
+                                list(opt.overrides))
+        _check_run(mopt, fault, params, slaves,
+                   f"--step {mopt.step:g}" if opt.step else
+                   f"{path}: communication step {mopt.step:g} s")
         reference = load_reference(Path(opt.reference), fault, mopt) if opt.reference else None
         master.initialize(params)
         stop.check()
@@ -371,7 +374,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
             for o in obs:
                 o.finish()
     except Exception as err:
-        if opt.keep_files:
+        bad_input = isinstance(err, UsageError | scen.ScenarioError | ssp.SystemStructureError)
+        if opt.keep_files and not bad_input:  # bad input ran nothing: leave the folder alone
             _write_failure(out_dir, str(err), sim_time, time.perf_counter() - wall0)
         raise
     finally:
@@ -388,6 +392,9 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
             shutil.rmtree(out_dir, ignore_errors=True)
 
     res = recorder.result()
+    if stop.pending is not None and status == "completed":  # a signal while the FMUs closed
+        status = "interrupted"
+        error = "terminated (SIGTERM)" if isinstance(stop.pending, Terminated) else None
     summary = {
         "status": status,
         "error": error,
@@ -444,16 +451,16 @@ def _write_failure(out_dir: Path, error: str, sim_time: float, wall: float) -> N
 
 
 def scheduled_fault(events: list[scen.Event], params: dict, slaves: dict[str, Slave],
-                    start_time: float) -> dict | None:
+                    start_time: float, overrides: list[str] | tuple[str, ...] = ()) -> dict | None:
     """The rudder fault a run is given, from wherever it comes: the first event that sets
     aircraft.rudder_stuck (``--fault``, a scenario file) or the input set from the start
     (``--set``), at the stuck angle set last before it. None without one."""
     stuck = [e for e in events if e.target == "aircraft.rudder_stuck" and e.action != "release"
              and e.value]
-    if stuck:
+    if _param(params, "aircraft", "rudder_stuck", slaves, False):  # stuck from the start
+        t, origin = start_time, _origin(overrides, "aircraft.rudder_stuck")
+    elif stuck:
         t, origin = stuck[0].time, stuck[0].origin
-    elif _param(params, "aircraft", "rudder_stuck", slaves, False):
-        t, origin = start_time, "aircraft.rudder_stuck"
     else:
         return None
     angles = [e for e in events if e.target == "aircraft.rudder_stuck_angle"
@@ -462,11 +469,18 @@ def scheduled_fault(events: list[scen.Event], params: dict, slaves: dict[str, Sl
                                                    slaves, 0.0)
     return {"type": "rudder-stuck", "time_s": t, "value": round(math.degrees(angle), 9),
             "unit": "deg", "origin": origin,
-            "value_origin": angles[-1].origin if angles else "aircraft.rudder_stuck_angle"}
+            "value_origin": angles[-1].origin if angles else
+            _origin(overrides, "aircraft.rudder_stuck_angle")}
+
+
+def _origin(overrides: list[str], name: str) -> str:
+    """'--set name=...' if ``overrides`` set ``name``, else the name (its bound or start value)."""
+    given = [o for o in overrides if o.split("=", 1)[0].strip() == name]
+    return f"--set {given[-1]}" if given else name
 
 
 def _check_run(mopt: MasterOptions, fault: dict | None, params: dict,
-               slaves: dict[str, Slave]) -> None:
+               slaves: dict[str, Slave], step_origin: str) -> None:
     """What would only fail once the FMUs run: a stuck angle beyond the rudder's travel, a
     communication step longer than the controller's sample period."""
     limit = _param(params, "aircraft", "rudder_limit", slaves)
@@ -476,7 +490,7 @@ def _check_run(mopt: MasterOptions, fault: dict | None, params: dict,
                          f"beyond its travel aircraft.rudder_limit = {math.degrees(limit):g} deg")
     period = _param(params, "controller", "period", slaves)
     if period is not None and mopt.step > period * (1.0 + 1e-9):
-        raise UsageError(f"--step {mopt.step:g}: longer than the controller's sample period, "
+        raise UsageError(f"{step_origin}: longer than the controller's sample period, "
                          f"controller.period = {period:g} s")
 
 
@@ -501,11 +515,18 @@ def load_reference(folder: Path, fault: dict | None, mopt: MasterOptions) -> Ref
     except (OSError, ValueError) as err:
         raise UsageError(f"{where}: not a run folder with results.csv and summary.json "
                          f"({' '.join(str(err).split())})") from None
+    missing = [c for c in ("time", "aircraft.x", "aircraft.y", "aircraft.z")
+               if c not in (results.dtype.names or ())]
+    if not isinstance(summary, dict) or missing:
+        raise UsageError(f"{where}: not a run of this system's aircraft ("
+                         + (f"results.csv lacks {', '.join(missing)}" if missing else
+                            "summary.json is not a run summary") + ")")
     period = summary.get("loop_period_s")
     if period is None:
         raise UsageError(f"{where}: the reference run has no loop period")
     t0 = fault["time_s"] if fault else mopt.start_time
-    window = f"{t0:g}-{t0 + period:.2f} s (from the fault, one reference loop period)"
+    window = (f"{t0:g}-{t0 + period:.2f} s (from the {'fault' if fault else 'start'}, one "
+              "reference loop period)")
     ref_end = float(results["time"][-1]) if len(results) else -math.inf
     if ref_end < t0 + period - 1e-6:
         raise UsageError(f"{where}: its results end at {ref_end:g} s, before the end of the "

@@ -68,6 +68,11 @@ def test_help_lists_the_commands_and_run_options():
     (["build/fmus/winch.fmu"], "winch.fmu: an FMU, not a system structure (.ssp or .ssd)"),
     (["--reference", "nowhere"], "--reference nowhere: not a run folder with results.csv and "
      "summary.json"),
+    (["--set", "controller.period=0.005"], "SystemStructure.ssp: communication step 0.01 s: "
+     "longer than the controller's sample period, controller.period = 0.005 s"),
+    (["--fault", "none", "--set", "aircraft.rudder_stuck=true", "--set",
+      "aircraft.rudder_stuck_angle=40deg"], "--set aircraft.rudder_stuck_angle=40deg: the rudder "
+     "cannot stick at 40 deg, beyond its travel aircraft.rudder_limit = 25 deg"),
 ])
 def test_bad_input_gets_one_clear_line_and_exit_code_2(built, tmp_path, args, message):
     """No traceback, one line on stderr naming the option and value, exit code 2."""
@@ -155,7 +160,15 @@ def test_a_reference_that_does_not_cover_the_window_is_refused_before_the_run(bu
                         r"end at 20 s, before the end of the comparison window 35-4\d\.\d\d s "
                         r"\(from the fault, one reference loop period\)", out.stderr.strip()), \
         out.stderr
-    assert not (tmp_path / "r" / "results.csv").exists()  # refused before any step
+    assert not (tmp_path / "r").exists()  # refused before any step, nothing written
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "summary.json").write_text('{"loop_period_s": 11.8}')
+    (bad / "results.csv").write_text("time,aircraft.x,aircraft.z\n0,1,2\n")
+    out = cli("run", "--stop-time", "50", "--out", str(tmp_path / "r"), "--reference", str(bad))
+    assert out.returncode == 2 and out.stderr.strip() == (
+        f"awes-cosim: error: --reference {bad}: not a run of this system's aircraft "
+        "(results.csv lacks aircraft.y)"), out.stderr
 
 
 @pytest.mark.parametrize("event, message", [
@@ -344,12 +357,16 @@ def test_scenario_file_events_and_command_line_fault(built, tmp_path):
     assert r.summary["false_alarm"] is False
 
 
-def test_a_rudder_stuck_from_the_start_is_the_runs_fault(built, tmp_path):
-    """--set aircraft.rudder_stuck=true (the input's value from the start) with --fault none:
-    the summary's fault is at the start time, at the stuck angle's start value."""
-    r = simulate(stop_time=0.5, fault="none", overrides=["aircraft.rudder_stuck=true"],
-                 plots=False, progress=False, out_dir=str(tmp_path / "r"))
+@pytest.mark.parametrize("fault", ["none", "rudder-stuck"])
+def test_a_rudder_stuck_from_the_start_is_the_runs_fault(built, tmp_path, fault):
+    """--set aircraft.rudder_stuck=true (the input's value from the start), with --fault none or
+    beside the default fault at 0.3 s: the summary's fault is at the start time, at the stuck
+    angle's start value, and names the option."""
+    r = simulate(stop_time=0.5, fault=fault, fault_time=0.3,
+                 overrides=["aircraft.rudder_stuck=true"], plots=False, progress=False,
+                 out_dir=str(tmp_path / "r"))
     assert r.summary["fault"]["time_s"] == 0.0 and r.summary["fault"]["value"] == 0.0
+    assert r.summary["fault"]["origin"] == "--set aircraft.rudder_stuck=true"
     assert r.summary["options"]["overrides"] == ["aircraft.rudder_stuck=true"]
 
 
@@ -372,5 +389,6 @@ def test_the_report_says_what_the_run_did(tmp_path):
              "mean_ground_tether_force_N": 738.0, "min_altitude_m": 47.0}
     text = report(flown, tmp_path)
     assert "detected at 35.66 s (0.66 s later); AFTC on" in text
+    assert "lowest altitude 0.0 m" in report({**flown, "min_altitude_m": -0.04}, tmp_path)
     assert "loops 1 (period 11.77 s)" in text and "tether force 738 N" in text
     assert text.endswith("(results.csv, summary.json, plots)")

@@ -150,6 +150,9 @@ def test_a_stop_time_off_the_step_grid_ends_with_a_shorter_step(lag_system):
     assert r["B.y"][-1] == pytest.approx(b * z + (1 - b) * -1.5 / 3.0 * x_end, rel=1e-12)
     long = run(lag_system, "gauss-seidel", 0.01, stop=100.0)
     assert long["time"][-1] == 100.0 and len(long["time"]) == 10001
+    # a stop time just past a grid point: one more, tiny step, not a stretched last one
+    assert run(lag_system, "gauss-seidel", 0.1, stop=0.2 + 1e-8)["time"].tolist() == [
+        0.0, 0.1, 0.2, 0.2 + 1e-8]
 
 
 @pytest.mark.parametrize("stage, status, expected", [
