@@ -250,16 +250,16 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                 "fault_value_max": fault_value_max, "system_digest": content_digest(archive)}
     settings_file = out / "campaign.json"
     if settings_file.exists() and table.exists():
+        recorded = json.loads(settings_file.read_text())
         before = {"system": [], "overrides": [], "fault_value_max": 0.0,
                   "system_digest": settings["system_digest"],  # older folders lack it
-                  **json.loads(settings_file.read_text())}
+                  **recorded}
         if before["system_digest"] != settings["system_digest"]:
             raise UsageError(f"{out}: its rows were computed with another system (digest "
                              f"{before['system_digest']}, now {settings['system_digest']}: the "
                              "FMUs, parameter sets or structure changed); use another --out")
-        recorded = json.loads(settings_file.read_text())
-        if recorded.get("system_digest") == settings["system_digest"]:
-            before["system"] = settings["system"]  # the same system by content, named otherwise
+        if "system_digest" in recorded:  # the same system by content, however it is named
+            before["system"] = settings["system"]
         differences = settings_differences(before, settings)
         if differences:
             raise UsageError(f"{out}: " + "; ".join(differences) + "; use another --out")

@@ -188,9 +188,11 @@ def _typed(text: str, v, units: dict, where: str):
 
 
 def assemble_parameters(structure: ssp.SystemStructure, variables: dict[str, dict],
-                        opt: RunOptions) -> dict[str, dict[str, object]]:
+                        opt: RunOptions, origins: dict | None = None
+                        ) -> dict[str, dict[str, object]]:
     """Bound parameters, then convenience options, then --set overrides, each checked against
-    ``variables`` (component -> variable name -> fmpy ScalarVariable) and its declared range."""
+    ``variables`` (component -> variable name -> fmpy ScalarVariable) and its declared range.
+    ``origins``, if given, receives where each value came from, by (component, variable)."""
     params = {n: {k: p.value for k, p in c.parameters.items()}
               for n, c in structure.components.items()}
     where = {(n, k): f"{p.origin}: {n}.{k}" for n, c in structure.components.items()
@@ -232,6 +234,8 @@ def assemble_parameters(structure: ssp.SystemStructure, variables: dict[str, dic
         reason = ssp.out_of_range(v, value)
         if reason:
             raise UsageError(f"{where[comp, var]}: {reason}")
+    if origins is not None:
+        origins.update(where)
     return params
 
 
@@ -305,8 +309,9 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         for name, comp in structure.components.items():
             slaves[name] = Slave(name, comp.path, debug=opt.debug)
         ssp.check(structure, {n: s.md for n, s in slaves.items()})
+        origins: dict[tuple[str, str], str] = {}
         params = assemble_parameters(structure, {n: s.variables for n, s in slaves.items()},
-                                     opt)
+                                     opt, origins)
         m = structure.master
         mopt = MasterOptions(
             step=opt.step or float(m.get("stepSize", 0.01)),
@@ -329,8 +334,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         if opt.scenario_file:
             events += scen.load(opt.scenario_file)
         runner = scen.ScenarioRunner(events, master, structure.units)
-        fault = scheduled_fault(runner.events, params, slaves, mopt.start_time,
-                                list(opt.overrides))
+        fault = scheduled_fault(runner.events, params, slaves, mopt.start_time, origins)
         _check_run(mopt, fault, params, slaves,
                    f"--step {mopt.step:g}" if opt.step else
                    f"{path}: communication step {mopt.step:g} s")
@@ -451,16 +455,20 @@ def _write_failure(out_dir: Path, error: str, sim_time: float, wall: float) -> N
 
 
 def scheduled_fault(events: list[scen.Event], params: dict, slaves: dict[str, Slave],
-                    start_time: float, overrides: list[str] | tuple[str, ...] = ()) -> dict | None:
-    """The rudder fault a run is given, from wherever it comes: the first event that sets
-    aircraft.rudder_stuck (``--fault``, a scenario file) or the input set from the start
-    (``--set``), at the stuck angle set last before it. None without one."""
+                    start_time: float, origins: dict | None = None) -> dict | None:
+    """The rudder fault a run is given, from wherever it comes: the input set from the start
+    (``--set``, a parameter set), else the first event that sets aircraft.rudder_stuck
+    (``--fault``, a scenario file), at the stuck angle set last before it. None without one.
+    ``origins`` (from :func:`assemble_parameters`) names where a start value came from."""
+    def origin(var: str) -> str:
+        return (origins or {}).get(("aircraft", var), f"aircraft.{var}")
+
     stuck = [e for e in events if e.target == "aircraft.rudder_stuck" and e.action != "release"
              and e.value]
     if _param(params, "aircraft", "rudder_stuck", slaves, False):  # stuck from the start
-        t, origin = start_time, _origin(overrides, "aircraft.rudder_stuck")
+        t, source = start_time, origin("rudder_stuck")
     elif stuck:
-        t, origin = stuck[0].time, stuck[0].origin
+        t, source = stuck[0].time, stuck[0].origin
     else:
         return None
     angles = [e for e in events if e.target == "aircraft.rudder_stuck_angle"
@@ -468,15 +476,8 @@ def scheduled_fault(events: list[scen.Event], params: dict, slaves: dict[str, Sl
     angle = angles[-1].value if angles else _param(params, "aircraft", "rudder_stuck_angle",
                                                    slaves, 0.0)
     return {"type": "rudder-stuck", "time_s": t, "value": round(math.degrees(angle), 9),
-            "unit": "deg", "origin": origin,
-            "value_origin": angles[-1].origin if angles else
-            _origin(overrides, "aircraft.rudder_stuck_angle")}
-
-
-def _origin(overrides: list[str], name: str) -> str:
-    """'--set name=...' if ``overrides`` set ``name``, else the name (its bound or start value)."""
-    given = [o for o in overrides if o.split("=", 1)[0].strip() == name]
-    return f"--set {given[-1]}" if given else name
+            "unit": "deg", "origin": source,
+            "value_origin": angles[-1].origin if angles else origin("rudder_stuck_angle")}
 
 
 def _check_run(mopt: MasterOptions, fault: dict | None, params: dict,
