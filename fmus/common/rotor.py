@@ -396,7 +396,8 @@ class RotorSet:
                 drag, roll = edgewise_loads(vx, vy, vz, v_i, om, rho, prm)
                 if drag == 0.0 and roll == 0.0:
                     continue
-                ex, ey = vx / math.hypot(vx, vy), vy / math.hypot(vx, vy)
+                speed = math.hypot(vx, vy)  # > 0: edgewise_loads is zero without it
+                ex, ey = vx / speed, vy / speed
                 fx -= drag * ex
                 fy -= drag * ey
                 mx += s * roll * ex
