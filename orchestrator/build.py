@@ -132,7 +132,8 @@ def build_fmu(spec: FmuSpec, dest: Path, cache_dir: Path | None = None,
                                        cls=spec.cls, tag=tag))
         target = dest / f"{spec.name}.fmu"
         try:
-            FmuBuilder.build_FMU(entry, dest=target, project_files=[pkg])
+            FmuBuilder.build_FMU(entry, dest=target, project_files=[pkg],
+                                 canGetAndSetFMUstate=True, canSerializeFMUstate=True)
         finally:
             _forget(entry, alias)
         _document(target, source / spec.package, spec.rotor_tables)

@@ -399,6 +399,17 @@ def stepping_order(structure: ssp.SystemStructure, slaves: dict[str, Slave],
     return order
 
 
+@dataclass
+class MasterState:
+    """A saved communication point of a :class:`Master` (see :meth:`Master.save_state`)."""
+
+    k: int
+    time: float
+    values: np.ndarray
+    routes: dict[str, tuple[np.ndarray, np.ndarray]]
+    fmus: dict[str, object]
+
+
 class Master:
     """Connects the slaves of a checked system structure and advances them."""
 
@@ -562,6 +573,45 @@ class Master:
                 self._call(n, "fmi2GetReal", self._collect, n)
         self.k += 1
         self.time = end
+
+    # ----------------------------------------------------------------- saved states
+    def save_state(self) -> MasterState:
+        """The whole system at the current communication point: every FMU's own state
+        (fmi2GetFMUstate) and the master's connection values, held inputs and step counter.
+        Free it with :meth:`free_state` when it is no longer needed."""
+        cannot = [n for n in self.order
+                  if not self.slaves[n].md.coSimulation.canGetAndSetFMUstate]
+        if cannot:
+            raise SimulationError(f"{cannot[0]}: its FMU cannot save its state "
+                                  "(canGetAndSetFMUstate is false in its model description)")
+        states = {}
+        try:
+            for n in self.order:
+                states[n] = self._call(n, "fmi2GetFMUstate", self.slaves[n].fmu.getFMUstate)
+        except SimulationError:
+            self.free_state(MasterState(self.k, self.time, self.values, {}, states))
+            raise
+        routes = {n: (r.held.copy(), r.once.copy()) for n, r in self.routes.items()}
+        return MasterState(self.k, self.time, self.values.copy(), routes, states)
+
+    def restore_state(self, state: MasterState) -> None:
+        """Go back (or forward) to a state saved by :meth:`save_state` of this master; the
+        state stays valid and can be restored again."""
+        for n in self.order:
+            self._call(n, "fmi2SetFMUstate", self.slaves[n].fmu.setFMUstate, state.fmus[n])
+        self.values[:] = state.values
+        for n, (held, once) in state.routes.items():
+            self.routes[n].held[:] = held
+            self.routes[n].once[:] = once
+        self.k, self.time = state.k, state.time
+
+    def free_state(self, state: MasterState) -> None:
+        """fmi2FreeFMUstate for every FMU state in ``state`` (safe to call more than once)."""
+        while state.fmus:
+            n, fmu_state = state.fmus.popitem()
+            s = self.slaves[n]
+            if s.instantiated and s.failed_status != 4:
+                self._call(n, "fmi2FreeFMUstate", s.fmu.freeFMUstate, fmu_state)
 
     def close(self) -> None:
         """Terminate and free every FMU (safe to call more than once). After an fmi2Fatal no

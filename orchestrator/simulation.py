@@ -122,11 +122,12 @@ class RunResult:
 
 
 def _stale(target: Path) -> bool:
+    """Whether ``target`` is older than the FMU sources, the SSP sources or the builder."""
     if not target.exists():
         return True
-    newest = max(p.stat().st_mtime for folder in (Path(__file__).parent.parent / "fmus",
-                                                  SSP_SOURCE)
-                 for p in folder.rglob("*") if p.is_file() and "__pycache__" not in p.parts)
+    sources = [p for folder in (Path(__file__).parent.parent / "fmus", SSP_SOURCE)
+               for p in folder.rglob("*") if p.is_file() and "__pycache__" not in p.parts]
+    newest = max(p.stat().st_mtime for p in [*sources, Path(__file__).with_name("build.py")])
     return target.stat().st_mtime < newest
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import math
 import os
 import subprocess
@@ -198,3 +199,107 @@ def test_variants_of_one_fmu_run_their_own_code_in_one_process(tmp_path, built, 
             s.close()
     assert speeds["variant"] == pytest.approx(1.0)  # no lag: its own modified code
     assert speeds["original"] == pytest.approx(1.0 - math.exp(-0.01 / 0.16))
+
+
+STATE_CASES = {  # a parameter off its default (it must travel in the state), driven inputs
+    "wind": ({"seed": 7}, {}), "aircraft": ({"g": 9.0}, {"elevator_cmd": 0.05}),
+    "tether": ({"n_nodes": 6}, {"reel_speed": 1.0}), "winch": ({"tau": 0.3}, {"speed_ref": 1.0}),
+    "controller": ({"force_ref": 500.0}, {"ground_force": 800.0, "p": 0.2, "airspeed": 35.0})}
+
+
+def drive_step(fmu, refs: dict, inputs: dict, k: int) -> None:
+    """Step k of 0.01 s with each input at its value times 1 + 0.5 sin(0.1 k) (the subprocess
+    below runs this same source)."""
+    if inputs:
+        fmu.setReal([refs[v] for v in inputs],
+                    [v * (1.0 + 0.5 * math.sin(0.1 * k)) for v in inputs.values()])
+    fmu.doStep(k * 0.01, 0.01)
+
+
+def _instance(built, name: str, start: dict, label: str):
+    from fmpy.fmi2 import FMU2Slave
+
+    md = fmpy.read_model_description(str(built[f"fmu:{name}"]))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=fmpy.extract(str(built[f"fmu:{name}"])),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName=label)
+    fmu.instantiate()
+    refs = {v.name: v.valueReference for v in md.modelVariables}
+    for var, value in start.items():
+        (fmu.setInteger if isinstance(value, int) else fmu.setReal)([refs[var]], [value])
+    outputs = [v.valueReference for v in md.modelVariables
+               if v.causality == "output" and v.type == "Real"]
+    return fmu, outputs, refs
+
+
+def test_each_fmu_saves_restores_and_serializes_its_state(built, tmp_path):
+    """FMI 2.0 2.1.8 under plain fmpy: a state taken after 0.5 s and set again (twice) repeats
+    the next second bit for bit; serialized, it continues identically in a fresh instance of
+    another process that was never initialized and has the default parameters. A state of
+    another FMU is refused with a message naming both."""
+    expected = {}
+    for name, (params, inputs) in STATE_CASES.items():
+        fmu, outputs, refs = _instance(built, name, params, "original")
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        for k in range(50):
+            drive_step(fmu, refs, inputs, k)
+        state = fmu.getFMUstate()
+        (tmp_path / f"{name}.state").write_bytes(bytes(fmu.serializeFMUstate(state)))
+        runs = []
+        for _ in range(3):
+            rows = []
+            for k in range(50, 150):
+                drive_step(fmu, refs, inputs, k)
+                rows.append(fmu.getReal(outputs))
+            runs.append(np.array(rows))
+            fmu.setFMUstate(state)
+        fmu.freeFMUstate(state)
+        fmu.terminate()
+        fmu.freeInstance()
+        assert np.array_equal(runs[0], runs[1]) and np.array_equal(runs[0], runs[2]), name
+        assert np.ptp(runs[0], axis=0).max() > 0.0, name  # it moves: the check can fail
+        expected[name] = runs[0]
+    script = (
+        "import math, fmpy, numpy as np\n"
+        "from fmpy.fmi2 import FMU2Slave\n"
+        + inspect.getsource(drive_step) +
+        f"folder = {str(tmp_path)!r}\n"
+        f"fmus = {({n: str(built[f'fmu:{n}']) for n in STATE_CASES})!r}\n"
+        f"inputs = {({n: c[1] for n, c in STATE_CASES.items()})!r}\n"
+        "def instance(name):\n"
+        "    md = fmpy.read_model_description(fmus[name])\n"
+        "    fmu = FMU2Slave(guid=md.guid, unzipDirectory=fmpy.extract(fmus[name]),\n"
+        "                    modelIdentifier=md.coSimulation.modelIdentifier,\n"
+        "                    instanceName='copy')\n"
+        "    fmu.instantiate()\n"
+        "    refs = {v.name: v.valueReference for v in md.modelVariables}\n"
+        "    return fmu, [v.valueReference for v in md.modelVariables\n"
+        "                 if v.causality == 'output' and v.type == 'Real'], refs\n"
+        "for name in fmus:\n"
+        "    fmu, outputs, refs = instance(name)\n"
+        "    state = fmu.deSerializeFMUstate(open(f'{folder}/{name}.state', 'rb').read())\n"
+        "    fmu.setFMUstate(state)\n"
+        "    rows = []\n"
+        "    for k in range(50, 150):\n"
+        "        drive_step(fmu, refs, inputs[name], k)\n"
+        "        rows.append(fmu.getReal(outputs))\n"
+        "    np.save(f'{folder}/{name}.npy', np.array(rows))\n"
+        "    fmu.freeFMUstate(state)\n"
+        "    fmu.terminate()\n"
+        "    fmu.freeInstance()\n"
+        "print('RESTORED', flush=True)\n"
+        "md = fmpy.read_model_description(fmus['wind'])\n"
+        "fmu = FMU2Slave(guid=md.guid, unzipDirectory=fmpy.extract(fmus['wind']),\n"
+        "                modelIdentifier=md.coSimulation.modelIdentifier, instanceName='other')\n"
+        "fmu.instantiate(loggingOn=True)  # fmpy prints the FMU's log messages\n"
+        "try:\n"
+        "    fmu.setFMUstate(fmu.deSerializeFMUstate(open(f'{folder}/winch.state', 'rb').read()))\n"
+        "except Exception as err:\n"
+        "    print('REFUSED', err, flush=True)\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=300, cwd=tmp_path, env={**os.environ, "TMPDIR": str(tmp_path)})
+    assert "RESTORED" in out.stdout, out.stdout + out.stderr
+    for name, rows in expected.items():
+        assert np.array_equal(np.load(tmp_path / f"{name}.npy"), rows), name
+    assert "the serialized state is of a Winch FMU, not a Wind" in out.stdout, out.stdout

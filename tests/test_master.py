@@ -11,6 +11,7 @@ import pytest
 
 from orchestrator import scenario, ssp
 from orchestrator.master import Master, MasterOptions, SimulationError, Slave, stepping_order
+from orchestrator.simulation import RunOptions, assemble_parameters
 
 FIXTURES = Path(__file__).parent / "fixtures"
 SYSTEM = np.array([[-1.0, 0.8], [-1.5, -3.0]])  # x' = -x + 0.8 z, z' = -3 z - 1.5 x
@@ -291,3 +292,63 @@ def test_an_fmu_allowed_once_per_process_is_not_used_twice(lag_system):
         with pytest.raises(ssp.SystemStructureError,
                            match=r"components 'A' and 'B' use one FMU .*lag\.fmu.* only once"):
             ssp.check(structure, mds)
+
+
+def test_a_saved_state_replays_the_closed_loop_bit_for_bit(built):
+    """Master.save_state at 30 s, then the rudder sticks at 31 s and 3 s more are run; restored,
+    the same 3 s give the same values bit for bit (every FMU's integrators, filters, detector,
+    sampled controller clock and wind generator, and the master's connection values, are in the
+    state). Restored once more (a state is reusable) and run without the fault, they differ."""
+    structure = ssp.read(built["ssp:SystemStructure"])
+    slaves = {n: Slave(n, c.path) for n, c in structure.components.items()}
+    master = None
+    try:
+        ssp.check(structure, {n: s.md for n, s in slaves.items()})
+        master = Master(structure, slaves, MasterOptions(step=0.01, stop_time=34.0))
+        master.initialize(assemble_parameters(structure, {n: s.variables for n, s in
+                                                          slaves.items()}, RunOptions()))
+        while master.time < 30.0 - 1e-9:
+            master.step()
+        saved = master.save_state()
+
+        def branch(events) -> np.ndarray:
+            runner = scenario.ScenarioRunner(events, master, structure.units)
+            rows = []
+            while master.k < master.n_steps:
+                runner.apply(master.time, 0.01)
+                master.step()
+                rows.append(master.values.copy())
+            return np.array(rows)
+
+        first = branch(scenario.rudder_fault(31.0, 5.0))
+        master.restore_state(saved)
+        assert master.time == 30.0 and master.k == 3000
+        again = branch(scenario.rudder_fault(31.0, 5.0))
+        master.restore_state(saved)
+        healthy = branch([])
+        master.free_state(saved)
+        master.free_state(saved)  # freeing twice is harmless
+    finally:
+        (master.close() if master else [s.close() for s in slaves.values()])
+        structure.close()
+    assert first.shape == (400, len(master.columns)) and np.isfinite(first).all()
+    assert np.array_equal(first, again)
+    rudder = master.columns.index("aircraft.rudder")
+    assert np.abs(first[-1] - healthy[-1]).max() > 0.0
+    assert not np.array_equal(first[:, rudder], healthy[:, rudder])
+
+
+def test_a_state_is_refused_for_an_fmu_that_cannot_save_one(lag_system):
+    """The plain pythonfmu lag FMU declares canGetAndSetFMUstate="false": one message naming
+    the component, before any FMU is asked."""
+    structure = ssp.read(lag_system)
+    slaves = {n: Slave(n, c.path) for n, c in structure.components.items()}
+    master = Master(structure, slaves, MasterOptions(step=0.1, stop_time=1.0))
+    try:
+        master.initialize({n: {k: p.value for k, p in c.parameters.items()}
+                           for n, c in structure.components.items()})
+        with pytest.raises(SimulationError, match="A: its FMU cannot save its state"):
+            master.save_state()
+    finally:
+        master.close()
+        structure.close()

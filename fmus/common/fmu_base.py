@@ -17,10 +17,19 @@
   ``__dict__`` on every fmi2Instantiate (measured: the refcount drops by exactly one per
   instantiation), so the second or third instance of an FMU in one process finds a freed dict and
   fails or crashes. Each instance therefore keeps one reference to that dict for good.
+* The FMU state can be saved, restored and serialized (fmi2GetFMUstate, fmi2SetFMUstate,
+  fmi2SerializeFMUstate, ...; FMI 2.0 section 2.1.8): the state is a deep copy of everything the
+  instance's future depends on (variable values, mode, physics objects and their integrator
+  state, random generators), sharing only the read-only data tables of :meth:`cached`. A
+  serialized state is a pickle: it restores into an instance of the same build of the FMU, in
+  any process, and must come from a trusted source.
 """
 
 from __future__ import annotations
 
+import copy
+import io
+import pickle
 import sys
 from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement
@@ -39,6 +48,11 @@ UNITS: dict[str, dict[str, float]] = {
 }
 
 _KEPT_DICTS: list[dict] = []  # see the module docstring: pythonfmu 0.7 over-releases these
+
+# attributes that describe the instance (its variables, units, caches), not its state
+_STRUCTURE = frozenset({"vars", "log_queue", "_cache", "_units", "_outputs", "_real_names",
+                        "_real_inputs", "_bounds"})
+_STATE_FORMAT = 1
 
 _CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input,
               "output": Fmi2Causality.output}
@@ -188,6 +202,47 @@ class AwesSlave(Fmi2Slave):
     def start(self) -> None:
         """Fix the initial state from the final initialization-mode values."""
 
+    # ------------------------------------------------------------------ FMU state
+    def _get_fmu_state(self) -> FmuState:
+        """fmi2GetFMUstate: a copy of the instance's state (see the module docstring)."""
+        tables = {id(v): k for k, v in self._cache.items()}
+        attrs = {k: v for k, v in self.__dict__.items() if k not in _STRUCTURE}
+        return FmuState(copy.deepcopy(attrs, self._shared()), tables, type(self).__qualname__)
+
+    def _set_fmu_state(self, state: FmuState | SerializedFmuState) -> None:
+        """fmi2SetFMUstate: this instance continues exactly as the one ``state`` was taken of.
+        The state is copied again, so it can be set any number of times."""
+        if isinstance(state, SerializedFmuState):
+            attrs = state.load(self)
+        elif isinstance(state, FmuState):
+            attrs = copy.deepcopy(state.attrs, self._shared())
+        else:
+            raise TypeError(f"not an FMU state of this FMU: {type(state).__name__}")
+        for k in [k for k in self.__dict__ if k not in _STRUCTURE and k not in attrs]:
+            del self.__dict__[k]  # made after the state was taken (a lazily built buffer)
+        self.__dict__.update(attrs)
+
+    def _shared(self) -> dict:
+        """deepcopy memo that keeps the cached data tables shared (they are never written)."""
+        return {id(v): v for v in self._cache.values()}
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: FmuState) -> bytes:
+        """fmi2SerializeFMUstate: the state as a pickle; cached tables travel as their keys."""
+        buf = io.BytesIO()
+        pickler = pickle.Pickler(buf, protocol=pickle.HIGHEST_PROTOCOL)
+        pickler.persistent_id = lambda obj: state.tables.get(id(obj))
+        pickler.dump(state.attrs)
+        values = {k: v for k, v in state.attrs.items() if isinstance(v, (bool, int, float, str))}
+        return pickle.dumps({"format": _STATE_FORMAT, "class": state.cls, "values": values,
+                             "keys": sorted(state.tables.values(), key=repr),
+                             "attrs": buf.getvalue()}, protocol=pickle.HIGHEST_PROTOCOL)
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes) -> SerializedFmuState:
+        """fmi2DeSerializeFMUstate: kept as bytes until set (the tables are the instance's)."""
+        return SerializedFmuState(bytes(data))
+
     # ------------------------------------------------------------------ model description
     def to_xml(self, model_options=None) -> Element:
         root = super().to_xml(model_options or {})
@@ -224,6 +279,53 @@ class AwesSlave(Fmi2Slave):
             for n in self._outputs:
                 SubElement(init_node, "Unknown", index=str(index[n]))
         return root
+
+
+class FmuState:
+    """A saved state: the copied attributes, the ids of the cached tables they share (to their
+    cache keys) and the class it belongs to."""
+
+    __slots__ = ("attrs", "cls", "tables")
+
+    def __init__(self, attrs: dict, tables: dict[int, object], cls: str):
+        self.attrs, self.tables, self.cls = attrs, tables, cls
+
+
+class SerializedFmuState:
+    """A deserialized state, unpickled when set into an instance (which supplies the tables)."""
+
+    __slots__ = ("data",)
+
+    def __init__(self, data: bytes):
+        self.data = data
+
+    def load(self, slave: AwesSlave) -> dict:
+        """The state's attributes for ``slave``, its cached tables rebuilt from the state's
+        parameter values when this instance has not made them yet."""
+        try:
+            head = pickle.loads(self.data)
+            ok = isinstance(head, dict) and head.get("format") == _STATE_FORMAT
+        except Exception:  # any malformed input is the same error for the tool
+            ok = False
+        if not ok:
+            raise ValueError("not a serialized FMU state of this FMU (or of another version)")
+        if head["class"] != type(slave).__qualname__:
+            raise ValueError(f"the serialized state is of a {head['class']} FMU, not a "
+                             f"{type(slave).__qualname__}")
+        if any(k not in slave._cache for k in head["keys"]):
+            before = dict(slave.__dict__)
+            try:
+                slave.__dict__.update(head["values"])
+                slave.setup()  # builds (and caches) the tables from the state's parameters
+            finally:
+                slave.__dict__.update(before)
+        missing = [k for k in head["keys"] if k not in slave._cache]
+        if missing:
+            raise ValueError(f"the serialized state needs data this instance cannot make: "
+                             f"{missing[0]!r}")
+        unpickler = pickle.Unpickler(io.BytesIO(head["attrs"]))
+        unpickler.persistent_load = slave._cache.__getitem__
+        return unpickler.load()
 
 
 def check_bounds(name: str, value, unit: str, minimum: float | None, maximum: float | None,
