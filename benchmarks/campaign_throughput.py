@@ -1,7 +1,8 @@
 """Campaign throughput with 1 and 2 Dask workers (LocalCluster) on this machine.
 
-Runs the same small campaign (4 rows: paired no-fault and fault runs of 70 s) with 1 and with 2
-worker processes and prints rows per minute and the speed-up.
+Runs the same small campaign (4 rows: a no-fault run of 70 s each, and its fault run, which
+continues the no-fault run from its last state saved before the fault) with 1 and with 2 worker
+processes and prints rows per minute and the speed-up.
 
     python benchmarks/campaign_throughput.py [--runs 4]
 """
@@ -36,7 +37,7 @@ def main() -> None:
         results[workers] = wall
         print(f"{workers} worker{'s' if workers > 1 else ' '}: {args.runs} rows ({ok} completed)"
               f" in {wall:6.1f} s = {60 * args.runs / wall:5.2f} rows/min "
-              f"({2 * args.runs} runs of 70 s)")
+              "(no-fault runs of 70 s, fault runs branched from them)")
     print(f"speed-up with 2 workers: {results[1] / results[2]:.2f}x")
 
 

@@ -22,12 +22,14 @@ import math
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from .cli import add_study_options, positive
 from .parallel import check_environment, dask_client, environment, run_one, system_archive
+from .simulation import Branches
 from .ssp import content_digest, parse_replacements
 from .summary import distance_to_reference
 
@@ -96,7 +98,16 @@ def pair_task(archive: bytes, run: int, choice: dict, stop_time: float, fault_af
     common = {"wind": choice["wind_mps"], "seed": choice["seed"], "stop_time": stop_time,
               "plots": False, "keep_files": False, "overrides": list(overrides)}
     row = {"run": run, **choice}
-    ref = run_one(archive, {**common, "fault": "none"}, COLUMNS)
+    fault = {"fault": "rudder-stuck", "fault_value_deg": choice.get("fault_value_deg", 0.0)}
+
+    def plan(trunk) -> list:  # the AFTC fault run continues the no-fault run (Branches)
+        tf = phase_time(trunk.results, choice["fault_phase_deg"], fault_after)
+        if trunk.summary.get("loop_period_s") is None or tf is None:
+            return []
+        return [replace(trunk.options, fault_time=tf, **fault)]
+
+    ref = run_one(archive, {**common, "fault": "none"}, COLUMNS,
+                  branches=Branches(plan, after=fault_after))
     rs = ref["summary"]
     row["false_alarm"] = rs.get("false_alarm")
     row["loop_period_s"] = rs.get("loop_period_s")
@@ -108,9 +119,13 @@ def pair_task(archive: bytes, run: int, choice: dict, stop_time: float, fault_af
     row.update(fault_time_s=tf, fault_position=nearest_position(choice["fault_phase_deg"]))
     period = rs["loop_period_s"]
     for aftc, prefix in ((True, ""), (False, "no_aftc_")) if no_aftc_too else ((True, ""),):
-        run_ = run_one(archive, {**common, "fault": "rudder-stuck", "fault_time": tf,
-                                 "fault_value_deg": choice.get("fault_value_deg", 0.0),
-                                 "aftc": aftc}, COLUMNS)
+        if aftc:
+            if not ref["branches"]:
+                return {**row, "status": "fault run interrupted"}
+            run_ = ref["branches"][0]
+        else:  # another parameter set from the start: a run of its own
+            run_ = run_one(archive, {**common, "fault_time": tf, "aftc": False, **fault},
+                           COLUMNS)
         s, cols = run_["summary"], run_["columns"]
         if s["status"] == "failed":
             return {**row, "status": f"fault run failed: {s.get('error')}"}

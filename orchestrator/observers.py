@@ -81,6 +81,11 @@ class Recorder(Observer):
         row[1:] = values
         self._rows.append(row)
 
+    def extend(self, other: Recorder, n: int) -> None:
+        """Take the first ``n`` points of another record as this one's (a branched run's
+        shared past; the rows are never written to, so they are shared, not copied)."""
+        self._rows.extend(other._rows[:n])
+
     def result(self) -> np.ndarray:
         """Structured array with fields ``time`` and every column."""
         names = ["time", *self.columns]

@@ -24,6 +24,7 @@ import numpy as np
 
 from .cli import add_study_options, positive
 from .parallel import TRAJECTORY, dask_client, environment, run_one, system_archive
+from .simulation import Branches
 from .ssp import content_digest
 from .summary import distance_to_reference
 
@@ -72,7 +73,10 @@ OWNED = {"wind.mean_speed": "use --wind", "wind.seed": "use --seed",
          "aircraft.rudder_stuck_angle": "the fault it injects"}  # what the study sets itself
 
 
-def fault_points(ref: dict, near: float = 35.0, earliest: float = 25.0) -> dict[str, float]:
+EARLIEST = 25.0  # s: no fault point before (the start-up and the detector's arming)
+
+
+def fault_points(ref: dict, near: float = 35.0, earliest: float = EARLIEST) -> dict[str, float]:
     """Fault times at the four points of the loop, from a no-failure run's phase: the bottom
     crossing nearest ``near`` (not before ``earliest``, after the start-up and the detector's
     arming), then the next ascending, top and descending crossings."""
@@ -99,6 +103,25 @@ def fault_points(ref: dict, near: float = 35.0, earliest: float = 25.0) -> dict[
                                f"{after:.1f} s")
         out[name] = after = float(later[0])
     return out
+
+
+class AftcAtFaultPoints:
+    """Branches' plan: the AFTC fault runs at the four fault points of a no-failure run that
+    flies (none for one that fails, has no loop or reaches the ground)."""
+
+    def __call__(self, trunk) -> list:
+        from dataclasses import replace
+
+        s = trunk.summary
+        if s["status"] != "completed" or s.get("loop_period_s") is None \
+                or s.get("ground_contact_time_s") is not None:
+            return []
+        try:
+            points = fault_points(trunk.results)
+        except RuntimeError:
+            return []
+        return [replace(trunk.options, fault="rudder-stuck", fault_time=points[name])
+                for _, name, _ in POINTS]
 
 
 def _row(point: str, label: str, aftc: bool, tf: float, run: dict, ref: dict,
@@ -145,47 +168,62 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
     with dask_client(workers, scheduler) as client:
         shared = client.scatter(archive, broadcast=True)
 
-        def submit(name: str, changes: tuple[str, ...], **kw):
+        def submit(name: str, changes: tuple[str, ...], branches=None, **kw):
             opts = {**base, **kw, "overrides": list(changes),
                     "out_dir": str(out / "runs" / name)}
             return client.submit(run_one, shared, opts, FIGURE_COLUMNS, environment(),
-                                 pure=False)
+                                 branches, pure=False)
 
-        log(f"{len(studies)} no-failure runs ...")
-        refs = {k: submit(f"{k}_no_failure", ch, fault="none") for k, ch in studies.items()}
-        refs = {k: f.result() for k, f in refs.items()}
-        project = refs["project"]
-        if project["summary"]["status"] != "completed" or project["summary"].get(
-                "loop_period_s") is None:
-            raise RuntimeError("the no-failure run did not fly: "
-                               f"{project['summary'].get('error', project['summary']['status'])}")
-        points, jobs = {}, {}
-        for k, ch in studies.items():
-            ref = refs[k]
+        # the AFTC fault runs continue their no-failure run from its saved states, unless
+        # every run is kept on disk (then each is a run of its own)
+        branched = set() if keep_runs else {k for k in studies if flies[k]}
+        log(f"{len(studies)} no-failure runs" + (
+            f", with their {4 * len(branched)} AFTC fault runs branched from them" if branched
+            else "") + " ...")
+        trunks = {k: submit(f"{k}_no_failure", ch, fault="none", branches=Branches(
+            AftcAtFaultPoints(), after=EARLIEST) if k in branched else None)
+            for k, ch in studies.items()}
+        from dask.distributed import as_completed
+
+        names = {f: k for k, f in trunks.items()}
+        refs, points, jobs, done = {}, {}, {}, {}
+        for f in as_completed(list(trunks.values())):  # fault runs start as soon as they can
+            k = names[f]
+            ref = refs[k] = f.result()
             rs = ref["summary"]
-            if not flies[k] or rs["status"] != "completed" or rs.get("loop_period_s") is None \
-                    or rs.get("ground_contact_time_s") is not None:
+            flown = rs["status"] == "completed" and rs.get("loop_period_s") is not None
+            if k == "project" and not flown:
+                raise RuntimeError("the no-failure run did not fly: "
+                                   f"{rs.get('error', rs['status'])}")
+            if not flies[k] or not flown or rs.get("ground_contact_time_s") is not None:
                 continue  # the variant does not fly without a fault: nothing to compare
             try:
                 points[k] = fault_points(ref["columns"])
             except RuntimeError as err:
+                if k == "project":
+                    raise
                 log(f"{k}: {err}")
                 continue
+            done.update({(k, label, name, True): run for (label, name, _), run in
+                         zip(POINTS, ref["branches"], strict=False)})
             for label, name, _ in POINTS:
                 for aftc in ((True, False) if k == "project" else (True,)):
+                    if (k, label, name, aftc) in done:
+                        continue
                     tag = f"{k}_{name}_{'aftc' if aftc else 'no_aftc'}"
-                    jobs[(k, label, name, aftc)] = submit(tag, ch, fault="rudder-stuck",
+                    jobs[(k, label, name, aftc)] = submit(tag, studies[k], fault="rudder-stuck",
                                                           fault_time=points[k][name], aftc=aftc)
-        log("fault points: " + ", ".join(f"{n} {t:.2f} s" for n, t in points["project"].items()))
-        log(f"{len(jobs)} fault runs on {'the cluster' if scheduler else f'{workers} workers'}")
-        from dask.distributed import as_completed
-
+            if k == "project":
+                log("fault points: " + ", ".join(f"{n} {t:.2f} s" for n, t in points[k].items()))
+        project = refs["project"]
+        log(f"{len(jobs)} more fault runs on "
+            f"{'the cluster' if scheduler else f'{workers} workers'}")
         keys = {f: key for key, f in jobs.items()}
-        done, t0 = {}, time.perf_counter()
-        for f in as_completed(list(jobs.values())):
+        t0 = time.perf_counter()
+        for n, f in enumerate(as_completed(list(jobs.values())), 1):
             done[keys[f]] = f.result()
-            if len(done) % max(1, len(jobs) // 4) == 0 and len(done) < len(jobs):
-                log(f"  {len(done)}/{len(jobs)} fault runs done ({time.perf_counter() - t0:.0f} s)")
+            if n % max(1, len(jobs) // 4) == 0 and n < len(jobs):
+                log(f"  {n}/{len(jobs)} fault runs done ({time.perf_counter() - t0:.0f} s)")
 
     def rows(k: str, settings=(False, True)) -> list[dict]:
         ref = refs[k]

@@ -181,20 +181,26 @@ def check_environment(expected: dict[str, str] | None) -> None:
 
 
 def run_one(archive: bytes, options: dict, columns: tuple[str, ...] = TRAJECTORY,
-            expected: dict[str, str] | None = None) -> dict:
+            expected: dict[str, str] | None = None, branches=None) -> dict:
     """Worker task: one simulate() run; returns its summary and the requested columns.
 
     ``expected``: the study's :func:`environment`; a worker that differs raises instead.
+    ``branches``: a :class:`~orchestrator.simulation.Branches` whose plan gets the run's
+    RunResult; the branches' summaries and columns come back under ``"branches"``.
     """
     from .simulation import RunOptions, simulate
 
     check_environment(expected)
     opt = RunOptions(**{**options, "structure": materialize(archive), "progress": False})
     try:
-        result = simulate(opt)
+        result = simulate(opt, branches=branches)
     except Exception as err:
         return {"summary": {"status": "failed", "error": " ".join(str(err).split())},
-                "columns": {}}
-    res = result.results
-    return {"summary": result.summary,
-            "columns": {c: np.asarray(res[c]) for c in columns if c in res.dtype.names}}
+                "columns": {}, "branches": []}
+
+    def picked(r) -> dict:
+        res = r.results
+        return {"summary": r.summary,
+                "columns": {c: np.asarray(res[c]) for c in columns if c in res.dtype.names}}
+
+    return {**picked(result), "branches": [picked(b) for b in result.branches]}

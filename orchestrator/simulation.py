@@ -13,7 +13,8 @@ import math
 import shutil
 import signal
 import time
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -119,6 +120,8 @@ class RunResult:
     summary: dict
     out_dir: Path | None
     parameters: dict
+    branches: list[RunResult] = field(default_factory=list)  # see :class:`Branches`
+    options: RunOptions | None = None  # what it ran with
 
 
 def _stale(target: Path) -> bool:
@@ -274,18 +277,21 @@ def _default_out() -> Path:
 
 
 def simulate(options: RunOptions | None = None, observers: list[Observer] | None = None,
-             **kwargs) -> RunResult:
+             branches: Branches | None = None, **kwargs) -> RunResult:
     """Run a system structure; keyword arguments override fields of :class:`RunOptions`.
 
     Bad input and failures before the first step raise; a failure while stepping ends the run
     with ``summary["status"] == "failed"`` and the FMU's message in ``summary["error"]``, after
-    the results so far are written and summarised.
+    the results so far are written and summarised. ``branches``: fault runs continued from this
+    (fault-free) run's saved states, returned in ``RunResult.branches`` (see :class:`Branches`).
     """
     opt = options or RunOptions()
     if kwargs:
         opt = RunOptions(**{**asdict(opt), **kwargs})
     if opt.fault not in ("rudder-stuck", "none"):
         raise UsageError(f"--fault {opt.fault}: expected rudder-stuck or none")
+    if branches is not None:
+        _check_trunk(opt)
     if opt.keep_files and opt.out_dir and Path(opt.out_dir).exists() and \
             not Path(opt.out_dir).is_dir():
         raise UsageError(f"--out {opt.out_dir}: exists and is not a folder")
@@ -294,6 +300,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
                          replacements=ssp.parse_replacements(opt.replace))
     slaves: dict[str, Slave] = {}
     master = None
+    saves = None
     if not opt.keep_files:
         out_dir = Path(mkdtemp("awes_run_"))
     else:
@@ -306,6 +313,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
     error = None
     events: list[scen.Event] = []
     stop = _DeferredStop()
+    results: list[RunResult] = []
+    trunk = None
     try:
         for name, comp in structure.components.items():
             slaves[name] = Slave(name, comp.path, debug=opt.debug)
@@ -336,6 +345,9 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
             events += scen.load(opt.scenario_file)
         runner = scen.ScenarioRunner(events, master, structure.units)
         fault = scheduled_fault(runner.events, params, slaves, mopt.start_time, origins)
+        if branches is not None and fault is not None:
+            raise UsageError("branches continue a fault-free run: the run itself has a fault "
+                             f"({fault['origin']})")
         _check_run(mopt, fault, params, slaves,
                    f"--step {mopt.step:g}" if opt.step else
                    f"{path}: communication step {mopt.step:g} s")
@@ -351,33 +363,19 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         obs += observers or []
         for o in obs:
             o.start(master.columns, mopt.start_time, mopt.stop_time)
-        try:
-            for o in obs:
-                o.update(master.time, master.values)
-            alt = master.columns.index("aircraft.altitude") if (
-                opt.stop_on_ground and "aircraft.altitude" in master.columns) else None
-            status = "completed"
-            for _ in range(master.n_steps):
-                runner.apply(master.time, mopt.step)
-                master.step()
-                for o in obs:
-                    o.update(master.time, master.values)
-                stop.check()
-                if alt is not None and master.values[alt] < 0.0:
-                    break  # ground contact: the flight is over
-        except KeyboardInterrupt as err:
-            status = "interrupted"
-            error = "terminated (SIGTERM)" if isinstance(err, Terminated) else None
-        except SimulationError as err:  # keep what was computed: summary, plots, results.csv
-            if stop.received is not None:  # a second signal, raised inside an FMU's code
-                status = "interrupted"
-                error = "terminated (SIGTERM)" if isinstance(stop.received, Terminated) else None
-            else:
-                status, error = "failed", str(err)
-        finally:
-            sim_time = master.time - mopt.start_time
-            for o in obs:
-                o.finish()
+        alt = master.columns.index("aircraft.altitude") if (
+            opt.stop_on_ground and "aircraft.altitude" in master.columns) else None
+        if branches is not None:
+            saves = _Saves(master, branches)
+        status, error = _advance(master, runner, obs, stop, alt, saves, first=True)
+        sim_time = master.time - mopt.start_time
+        if branches is not None and status == "completed":
+            run = _Run(opt, path, params, slaves, mopt, master, alt, stop)
+            trunk = run.result(status, error, recorder, runner, fault, wall0, init_wall, None)
+            for b_opt in branches.plan(trunk):
+                results.append(run.branch(b_opt, saves, recorder, origins))
+                if results[-1].summary["status"] == "interrupted":
+                    break
     except Exception as err:
         bad_input = isinstance(err, UsageError | scen.ScenarioError | ssp.SystemStructureError)
         if opt.keep_files and not bad_input:  # bad input ran nothing: leave the folder alone
@@ -387,6 +385,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         stop.closing = True  # a signal now is only recorded: every FMU gets closed
         wall = time.perf_counter() - wall0
         if master is not None:
+            if saves is not None:
+                saves.free()
             master.close()
         else:
             for s in slaves.values():
@@ -396,55 +396,214 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         if not opt.keep_files:
             shutil.rmtree(out_dir, ignore_errors=True)
 
-    res = recorder.result()
     if stop.pending is not None and status == "completed":  # a signal while the FMUs closed
         status = "interrupted"
         error = "terminated (SIGTERM)" if isinstance(stop.pending, Terminated) else None
-    summary = {
-        "status": status,
-        "error": error,
-        "structure": str(path),
-        "sim_time_s": sim_time,
-        "wall_time_s": wall,
-        "real_time_factor": sim_time / wall if wall > 0 else None,
-        "wind_mean_mps": _param(params, "wind", "mean_speed", slaves),
-        "turbulence": _param(params, "wind", "turbulence", slaves),
-        "seed": _param(params, "wind", "seed", slaves),
-        "fault": fault,
-        "aftc_enabled": bool(_param(params, "controller", "aftc_enabled", slaves, True)),
-        "detector_armed_s": _param(params, "controller", "arm_time", slaves),
-        "residual_threshold": _param(params, "controller", "residual_threshold", slaves),
-        "algorithm": mopt.algorithm,
-        "step_s": mopt.step,
-        "order": master.order,
-        "ground_contact_time_s": (float(res["time"][-1]) if len(res) and
-                                  "aircraft.altitude" in res.dtype.names and
-                                  res["aircraft.altitude"][-1] < 0.0 else None),
-        "scenario": [{"time_s": t, "variable": e.target, "action": e.action,
-                      "value": e.value} for t, e in runner.applied],
-        "options": {k: v for k, v in asdict(opt).items() if v not in (None, [], ())},
-        "init_wall_time_s": init_wall,
-        "fmu_wall_time_s": {n: s.wall for n, s in slaves.items()},
-    }
-    summary.update(summarize(
-        res, radius=float(_param(params, "controller", "radius", slaves, math.nan)),
-        h_min=float(_param(params, "controller", "h_min", slaves, math.nan)),
-        force_ref=float(_param(params, "controller", "force_ref", slaves, math.nan)),
-        fault=fault, armed_from=summary["detector_armed_s"]))
-    if reference is not None:
-        summary.update(reference_distances(res, reference, fault))
+    if trunk is not None:  # its summary was made before the branches ran (their FMU times)
+        result = trunk
+        result.summary.update(status=status, error=error)
+    else:
+        result = _Run(opt, path, params, slaves, mopt, master, alt, stop).result(
+            status, error, recorder, runner, fault, wall0, init_wall, reference, wall=wall)
+    result.branches = results
     if not opt.keep_files:
-        return RunResult(res, summary, None, params)
+        return result
     out_dir.mkdir(parents=True, exist_ok=True)
+    summary = result.summary
     (out_dir / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
     if opt.plots or any(out_dir.glob("*.png")):
         from .plots import RUN_PLOTS, plot_run
 
         for name in RUN_PLOTS:  # an earlier run's plots in this folder are not this run's
             (out_dir / name).unlink(missing_ok=True)
-        if opt.plots and len(res) > 1 and "loops_completed" in summary:
-            plot_run(res, summary, out_dir)
-    return RunResult(res, summary, out_dir, params)
+        if opt.plots and len(result.results) > 1 and "loops_completed" in summary:
+            plot_run(result.results, summary, out_dir)
+    result.out_dir = out_dir
+    return result
+
+
+def _advance(master: Master, runner: scen.ScenarioRunner, obs: list[Observer],
+             stop: _DeferredStop, alt: int | None, saves: _Saves | None = None,
+             first: bool = False) -> tuple[str, str | None]:
+    """Step from the master's point to the stop time (or the ground), every point to the
+    observers (the current one too if ``first``); ``saves`` may save the state at each point
+    before its events. Returns the status (completed, interrupted, failed) and error."""
+    status, error = "failed", None
+    try:
+        if first:
+            for o in obs:
+                o.update(master.time, master.values)
+        status = "completed"
+        while master.k < master.n_steps:
+            if saves is not None:
+                saves.offer()
+            runner.apply(master.time, master.options.step)
+            master.step()
+            for o in obs:
+                o.update(master.time, master.values)
+            stop.check()
+            if alt is not None and master.values[alt] < 0.0:
+                break  # ground contact: the flight is over
+    except KeyboardInterrupt as err:
+        status = "interrupted"
+        error = "terminated (SIGTERM)" if isinstance(err, Terminated) else None
+    except SimulationError as err:  # keep what was computed: summary, plots, results.csv
+        if stop.received is not None:  # a second signal, raised inside an FMU's code
+            status = "interrupted"
+            error = "terminated (SIGTERM)" if isinstance(stop.received, Terminated) else None
+        else:
+            status, error = "failed", str(err)
+    finally:
+        for o in obs:
+            o.finish()
+    return status, error
+
+
+@dataclass
+class Branches:
+    """Fault runs continued from a fault-free run's saved states instead of from the start.
+
+    The fault-free run saves the whole system (:meth:`Master.save_state`) every ``every`` s
+    from ``after`` s on (and at its start); ``plan`` receives its :class:`RunResult` and returns
+    the branches' options, which may differ from the run's own only in ``fault``,
+    ``fault_time`` and ``fault_value_deg``. A branch restores the last state saved before its
+    fault first acts and runs on; its results and summary equal those of the same run from the
+    start, bit for bit, but for the wall times (``tests/test_studies.py``).
+    """
+
+    plan: Callable[[RunResult], list[RunOptions]]
+    after: float = 0.0
+    every: float = 1.0
+
+
+_BRANCH_FIELDS = ("fault", "fault_time", "fault_value_deg")
+
+
+def _check_trunk(opt: RunOptions) -> None:
+    """A run that branches: in memory, without a fault, scenario file or reference."""
+    why = ("keep_files" if opt.keep_files else "fault" if opt.fault != "none" else
+           "scenario_file" if opt.scenario_file else "reference" if opt.reference else "")
+    if why:
+        raise UsageError(f"branches need a fault-free run in memory: {why} = "
+                         f"{getattr(opt, why)!r}")
+
+
+class _Saves:
+    """The states a branching run saves, by communication point."""
+
+    def __init__(self, master: Master, branches: Branches):
+        self.master = master
+        self.every = max(1, round(branches.every / master.options.step))
+        self.first = math.ceil((branches.after - master.options.start_time)
+                               / master.options.step - 1e-9)
+        self.states: dict[int, object] = {}
+
+    def offer(self) -> None:
+        """Save the state at the current point if it is one of the saving points."""
+        k = self.master.k
+        if k == 0 or (k >= self.first and (k - self.first) % self.every == 0):
+            self.states[k] = self.master.save_state()
+
+    def before(self, t: float) -> int:
+        """The last saving point from which an event at ``t`` still acts where it would in a
+        run from the start (events act at the first point within half a step of their time)."""
+        h = self.master.options.step
+        return max(k for k in self.states if self.master.point(k) - 0.5 * h < t)
+
+    def free(self) -> None:
+        """Free every saved state (the FMUs' copies live until freed)."""
+        for state in self.states.values():
+            self.master.free_state(state)
+        self.states.clear()
+
+
+@dataclass
+class _Run:
+    """What a run's summary and its branches need from the system it ran on."""
+
+    opt: RunOptions
+    path: Path
+    params: dict
+    slaves: dict[str, Slave]
+    mopt: MasterOptions
+    master: Master
+    alt: int | None
+    stop: _DeferredStop
+
+    def result(self, status: str, error: str | None, recorder: Recorder,
+               runner: scen.ScenarioRunner, fault: dict | None, wall0: float, init_wall: float,
+               reference: Reference | None, wall: float | None = None,
+               branched_from: float | None = None) -> RunResult:
+        """The run's RunResult: its record and summary (nothing written)."""
+        res = recorder.result()
+        wall = time.perf_counter() - wall0 if wall is None else wall
+        sim_time = (float(res["time"][-1]) if len(res) else self.mopt.start_time) \
+            - self.mopt.start_time
+        opt, params, slaves = self.opt, self.params, self.slaves
+        summary = {
+            "status": status,
+            "error": error,
+            "structure": str(self.path),
+            "sim_time_s": sim_time,
+            "wall_time_s": wall,
+            "real_time_factor": sim_time / wall if wall > 0 else None,
+            "wind_mean_mps": _param(params, "wind", "mean_speed", slaves),
+            "turbulence": _param(params, "wind", "turbulence", slaves),
+            "seed": _param(params, "wind", "seed", slaves),
+            "fault": fault,
+            "aftc_enabled": bool(_param(params, "controller", "aftc_enabled", slaves, True)),
+            "detector_armed_s": _param(params, "controller", "arm_time", slaves),
+            "residual_threshold": _param(params, "controller", "residual_threshold", slaves),
+            "algorithm": self.mopt.algorithm,
+            "step_s": self.mopt.step,
+            "order": self.master.order,
+            "ground_contact_time_s": (float(res["time"][-1]) if len(res) and
+                                      "aircraft.altitude" in res.dtype.names and
+                                      res["aircraft.altitude"][-1] < 0.0 else None),
+            "scenario": [{"time_s": t, "variable": e.target, "action": e.action,
+                          "value": e.value} for t, e in runner.applied],
+            "options": {k: v for k, v in asdict(opt).items() if v not in (None, [], ())},
+            "init_wall_time_s": init_wall,
+            "fmu_wall_time_s": {n: s.wall for n, s in slaves.items()},
+        }
+        if branched_from is not None:
+            summary["branched_from_s"] = branched_from
+        summary.update(summarize(
+            res, radius=float(_param(params, "controller", "radius", slaves, math.nan)),
+            h_min=float(_param(params, "controller", "h_min", slaves, math.nan)),
+            force_ref=float(_param(params, "controller", "force_ref", slaves, math.nan)),
+            fault=fault, armed_from=summary["detector_armed_s"]))
+        if reference is not None:
+            summary.update(reference_distances(res, reference, fault))
+        return RunResult(res, summary, None, params, options=opt)
+
+    def branch(self, opt: RunOptions, saves: _Saves, trunk: Recorder,
+               origins: dict) -> RunResult:
+        """One branch (see :class:`Branches`): restored, then run to the stop time."""
+        own = {k: v for k, v in asdict(self.opt).items() if k not in _BRANCH_FIELDS}
+        theirs = {k: v for k, v in asdict(opt).items() if k not in _BRANCH_FIELDS}
+        differ = sorted(k for k in own if own[k] != theirs[k])
+        if differ:
+            raise UsageError(f"a branch may change only {', '.join(_BRANCH_FIELDS)}, not "
+                             f"{', '.join(differ)}")
+        wall0 = time.perf_counter()
+        master = self.master
+        events = (scen.rudder_fault(opt.fault_time, opt.fault_value_deg)
+                  if opt.fault == "rudder-stuck" else [])
+        runner = scen.ScenarioRunner(events, master, master.structure.units)
+        fault = scheduled_fault(runner.events, self.params, self.slaves, self.mopt.start_time,
+                                origins)
+        _check_run(self.mopt, fault, self.params, self.slaves, "")
+        k = saves.before(fault["time_s"] if fault else math.inf)
+        master.restore_state(saves.states[k])
+        recorder = Recorder()
+        recorder.start(master.columns, self.mopt.start_time, self.mopt.stop_time)
+        recorder.extend(trunk, k + 1)
+        for s in self.slaves.values():
+            s.wall = 0.0
+        status, error = _advance(master, runner, [recorder], self.stop, self.alt)
+        return replace(self, opt=opt).result(status, error, recorder, runner, fault, wall0, 0.0,
+                                             None, branched_from=master.point(k))
 
 
 def _write_failure(out_dir: Path, error: str, sim_time: float, wall: float) -> None:

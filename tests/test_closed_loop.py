@@ -8,6 +8,7 @@ from __future__ import annotations
 import filecmp
 import importlib.util
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -131,3 +132,36 @@ def test_no_false_alarm_at_low_and_high_wind(built, wind):
     armed = res["time"] >= 15.0
     assert r.summary["fault_detected_time_s"] is None
     assert res["controller.residual_filtered"][armed].max() < 10.0
+
+
+WALL_KEYS = ("wall_time_s", "real_time_factor", "init_wall_time_s", "fmu_wall_time_s",
+             "branched_from_s")
+
+
+def test_branched_fault_runs_equal_runs_from_the_start(built):
+    """Fault runs continued from a fault-free run's saved states (Branches) give the results
+    and summary of the same runs from the start, bit for bit but for the wall times; each
+    restores the last state saved at least half a step before its fault."""
+    from orchestrator.simulation import Branches
+
+    kw = {"stop_time": 44.0, "plots": False, "progress": False, "keep_files": False,
+          "seed": 3}
+    # on the grid between two saves, on a save, and just over half a step before one (it acts
+    # at 39.99 s, so the branch starts from the state saved at 39 s)
+    faults = [(38.37, 0.0), (40.0, 5.0), (39.994, -3.0)]
+    trunk = simulate(fault="none", branches=Branches(
+        lambda run: [replace(run.options, fault="rudder-stuck", fault_time=t,
+                             fault_value_deg=v) for t, v in faults], after=36.0), **kw)
+    assert [b.summary["branched_from_s"] for b in trunk.branches] == [38.0, 40.0, 39.0]
+    for branch, (t, v) in zip(trunk.branches, faults, strict=True):
+        alone = simulate(fault="rudder-stuck", fault_time=t, fault_value_deg=v, **kw)
+        assert branch.results.dtype == alone.results.dtype
+        for name in alone.results.dtype.names:
+            assert np.array_equal(branch.results[name], alone.results[name]), (t, name)
+        mine = {k: x for k, x in branch.summary.items() if k not in WALL_KEYS}
+        theirs = {k: x for k, x in alone.summary.items() if k not in WALL_KEYS}
+        assert mine == theirs, t
+        assert alone.summary["fault_detected_time_s"] is not None
+    assert not np.array_equal(trunk.branches[0].results["aircraft.y"],
+                              trunk.branches[1].results["aircraft.y"])
+

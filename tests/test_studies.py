@@ -261,10 +261,10 @@ def test_a_no_fault_run_without_loops_says_so(monkeypatch):
 
     calls = []
 
-    def run_one(archive, options, columns):
+    def run_one(archive, options, columns, branches=None):
         calls.append(options["fault"])
         return {"summary": {"status": "completed", "error": None, "loop_period_s": None,
-                            "false_alarm": False}, "columns": {}}
+                            "false_alarm": False}, "columns": {}, "branches": []}
 
     monkeypatch.setattr(campaign, "run_one", run_one)
     row = campaign.pair_task(b"", 0, draw(1, 0, 8.0, 14.0), 45.0, 35.0, False)
