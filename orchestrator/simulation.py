@@ -367,8 +367,10 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
             opt.stop_on_ground and "aircraft.altitude" in master.columns) else None
         if branches is not None:
             saves = _Saves(master, branches)
-        status, error = _advance(master, runner, obs, stop, alt, saves, first=True)
-        sim_time = master.time - mopt.start_time
+        try:
+            status, error = _advance(master, runner, obs, stop, alt, saves, first=True)
+        finally:  # also for an observer's error (a full disk): _write_failure says how far
+            sim_time = master.time - mopt.start_time
         if branches is not None and status == "completed":
             run = _Run(opt, path, params, slaves, mopt, master, alt, stop)
             trunk = run.result(status, error, recorder, runner, fault, wall0, init_wall, None)

@@ -165,3 +165,21 @@ def test_branched_fault_runs_equal_runs_from_the_start(built):
     assert not np.array_equal(trunk.branches[0].results["aircraft.y"],
                               trunk.branches[1].results["aircraft.y"])
 
+
+
+def test_branches_refuse_what_would_not_equal_a_run_from_the_start(built):
+    """A branching run must be fault-free and in memory; a branch may change only the fault."""
+    from orchestrator.simulation import Branches, UsageError
+
+    kw = {"stop_time": 2.0, "plots": False, "progress": False, "keep_files": False}
+    same = Branches(lambda run: [run.options])
+    with pytest.raises(UsageError, match="fault-free run in memory: fault = 'rudder-stuck'"):
+        simulate(branches=same, **kw)
+    with pytest.raises(UsageError, match="fault-free run in memory: keep_files = True"):
+        simulate(fault="none", branches=same, **{**kw, "keep_files": True})
+    with pytest.raises(UsageError, match="may change only fault, fault_time, fault_value_deg, "
+                                         "not seed, wind"):
+        simulate(fault="none", branches=Branches(
+            lambda run: [replace(run.options, wind=9.0, seed=4, fault_time=1.0)]), **kw)
+    trunk = simulate(fault="none", branches=same, **kw)  # the same run again: the same record
+    assert np.array_equal(trunk.branches[0].results, trunk.results)
