@@ -23,8 +23,14 @@ def _fmu_table(md) -> list[str]:
             for v in md.modelVariables]
     head = ("variable", "causality", "type", "unit", "start", "range", "description")
     w = [max(len(r[i]) for r in [head, *rows]) for i in range(6)]
-    return [f"{md.modelName} (FMI {md.fmiVersion}, {md.generationTool}): {md.description or ''}"
-            ] + [f"  {r[0]:{w[0]}s}  {r[1]:{w[1]}s}  {r[2]:{w[2]}s}  {r[3]:{w[3]}s}  "
+    cs = md.coSimulation
+    caps = [] if cs is None else ["  co-simulation: " + ", ".join(
+        f"{what} {'yes' if ok else 'no'}" for what, ok in (
+            ("variable step", cs.canHandleVariableCommunicationStepSize),
+            ("saves its state", cs.canGetAndSetFMUstate),
+            ("serializes it", cs.canSerializeFMUstate)))]
+    return [f"{md.modelName} (FMI {md.fmiVersion}, {md.generationTool}): {md.description or ''}",
+            *caps] + [f"  {r[0]:{w[0]}s}  {r[1]:{w[1]}s}  {r[2]:{w[2]}s}  {r[3]:{w[3]}s}  "
                  f"{r[4]:>{w[4]}s}  {r[5]:{w[5]}s}  {r[6]}".rstrip() for r in [head, *rows]]
 
 

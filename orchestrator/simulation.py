@@ -365,7 +365,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
             o.start(master.columns, mopt.start_time, mopt.stop_time)
         alt = master.columns.index("aircraft.altitude") if (
             opt.stop_on_ground and "aircraft.altitude" in master.columns) else None
-        if branches is not None:
+        if branches is not None and all(s.md.coSimulation.canGetAndSetFMUstate
+                                        for s in slaves.values()):
             saves = _Saves(master, branches)
         try:
             status, error = _advance(master, runner, obs, stop, alt, saves, first=True)
@@ -374,7 +375,10 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         if branches is not None and status == "completed":
             run = _Run(opt, path, params, slaves, mopt, master, alt, stop)
             trunk = run.result(status, error, recorder, runner, fault, wall0, init_wall, None)
-            for b_opt in branches.plan(trunk):
+            planned = branches.plan(trunk)
+            for b_opt in planned:
+                _check_branch(opt, b_opt)
+            for b_opt in planned if saves is not None else ():
                 results.append(run.branch(b_opt, saves, recorder, origins))
                 if results[-1].summary["status"] == "interrupted":
                     break
@@ -404,6 +408,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
     if trunk is not None:  # its summary was made before the branches ran (their FMU times)
         result = trunk
         result.summary.update(status=status, error=error)
+        if saves is None and status == "completed":  # an FMU cannot save its state (one of
+            results = [simulate(b_opt) for b_opt in planned]  # another tool): from the start
     else:
         result = _Run(opt, path, params, slaves, mopt, master, alt, stop).result(
             status, error, recorder, runner, fault, wall0, init_wall, reference, wall=wall)
@@ -470,7 +476,9 @@ class Branches:
     the branches' options, which may differ from the run's own only in ``fault``,
     ``fault_time`` and ``fault_value_deg``. A branch restores the last state saved before its
     fault first acts and runs on; its results and summary equal those of the same run from the
-    start, bit for bit, but for the wall times (``tests/test_studies.py``).
+    start, bit for bit, but for the wall times (``tests/test_closed_loop.py``). When an FMU of
+    the system cannot save its state (``canGetAndSetFMUstate`` false: one from another tool,
+    swapped in with ``replace``), the branches run from the start instead, after the run.
     """
 
     plan: Callable[[RunResult], list[RunOptions]]
@@ -488,6 +496,16 @@ def _check_trunk(opt: RunOptions) -> None:
     if why:
         raise UsageError(f"branches need a fault-free run in memory: {why} = "
                          f"{getattr(opt, why)!r}")
+
+
+def _check_branch(trunk: RunOptions, branch: RunOptions) -> None:
+    """UsageError unless ``branch`` differs from ``trunk`` only in the fault."""
+    own = {k: v for k, v in asdict(trunk).items() if k not in _BRANCH_FIELDS}
+    theirs = {k: v for k, v in asdict(branch).items() if k not in _BRANCH_FIELDS}
+    differ = sorted(k for k in own if own[k] != theirs[k])
+    if differ:
+        raise UsageError(f"a branch may change only {', '.join(_BRANCH_FIELDS)}, not "
+                         f"{', '.join(differ)}")
 
 
 class _Saves:
@@ -582,12 +600,6 @@ class _Run:
     def branch(self, opt: RunOptions, saves: _Saves, trunk: Recorder,
                origins: dict) -> RunResult:
         """One branch (see :class:`Branches`): restored, then run to the stop time."""
-        own = {k: v for k, v in asdict(self.opt).items() if k not in _BRANCH_FIELDS}
-        theirs = {k: v for k, v in asdict(opt).items() if k not in _BRANCH_FIELDS}
-        differ = sorted(k for k in own if own[k] != theirs[k])
-        if differ:
-            raise UsageError(f"a branch may change only {', '.join(_BRANCH_FIELDS)}, not "
-                             f"{', '.join(differ)}")
         wall0 = time.perf_counter()
         master = self.master
         events = (scen.rudder_fault(opt.fault_time, opt.fault_value_deg)

@@ -250,6 +250,7 @@ def test_inspect_lists_components_connections_parameters_and_variables(built):
         assert text in out.stdout
     fmu = cli("inspect", str(built["fmu:winch"]))
     assert "speed_ref" in fmu.stdout and "input" in fmu.stdout and "m/s" in fmu.stdout
+    assert "co-simulation: variable step yes, saves its state yes, serializes it yes" in fmu.stdout
 
 
 class _Interrupt(Observer):

@@ -183,3 +183,30 @@ def test_branches_refuse_what_would_not_equal_a_run_from_the_start(built):
             lambda run: [replace(run.options, wind=9.0, seed=4, fault_time=1.0)]), **kw)
     trunk = simulate(fault="none", branches=same, **kw)  # the same run again: the same record
     assert np.array_equal(trunk.branches[0].results, trunk.results)
+
+
+def test_branches_run_from_the_start_when_an_fmu_cannot_save_its_state(built, tmp_path):
+    """A winch whose model description says canGetAndSetFMUstate="false" (as one from another
+    tool may): the branches are runs from the start, with the same results."""
+    import zipfile
+
+    from orchestrator.simulation import Branches
+
+    winch = tmp_path / "winch.fmu"
+    with zipfile.ZipFile(built["fmu:winch"]) as src, zipfile.ZipFile(winch, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                assert b'canGetAndSetFMUstate="true"' in data
+                data = data.replace(b'canGetAndSetFMUstate="true"',
+                                    b'canGetAndSetFMUstate="false"')
+            dst.writestr(item, data)
+    kw = {"stop_time": 8.0, "plots": False, "progress": False, "keep_files": False,
+          "replace": [f"winch={winch}"]}
+    trunk = simulate(fault="none", branches=Branches(
+        lambda run: [replace(run.options, fault="rudder-stuck", fault_time=5.0)], after=2.0),
+        **kw)
+    alone = simulate(fault="rudder-stuck", fault_time=5.0, **kw)
+    (branch,) = trunk.branches
+    assert "branched_from_s" not in branch.summary
+    assert np.array_equal(branch.results, alone.results)
