@@ -102,7 +102,8 @@ def pair_task(archive: bytes, run: int, choice: dict, stop_time: float, fault_af
 
     def plan(trunk) -> list:  # the AFTC fault run continues the no-fault run (Branches)
         tf = phase_time(trunk.results, choice["fault_phase_deg"], fault_after)
-        if trunk.summary.get("loop_period_s") is None or tf is None:
+        if trunk.summary.get("loop_period_s") is None or tf is None \
+                or not trunk.summary["aftc_enabled"]:  # a system without AFTC: from the start
             return []
         return [replace(trunk.options, fault_time=tf, **fault)]
 
@@ -119,12 +120,10 @@ def pair_task(archive: bytes, run: int, choice: dict, stop_time: float, fault_af
     row.update(fault_time_s=tf, fault_position=nearest_position(choice["fault_phase_deg"]))
     period = rs["loop_period_s"]
     for aftc, prefix in ((True, ""), (False, "no_aftc_")) if no_aftc_too else ((True, ""),):
-        if aftc:
-            if not ref["branches"]:
-                return {**row, "status": "fault run interrupted"}
+        if aftc and ref["branches"]:
             run_ = ref["branches"][0]
-        else:  # another parameter set from the start: a run of its own
-            run_ = run_one(archive, {**common, "fault_time": tf, "aftc": False, **fault},
+        else:  # without AFTC (another parameter from the start), or not branched: on its own
+            run_ = run_one(archive, {**common, "fault_time": tf, "aftc": aftc, **fault},
                            COLUMNS)
         s, cols = run_["summary"], run_["columns"]
         if s["status"] == "failed":

@@ -114,8 +114,8 @@ class AftcAtFaultPoints:
 
         s = trunk.summary
         if s["status"] != "completed" or s.get("loop_period_s") is None \
-                or s.get("ground_contact_time_s") is not None:
-            return []
+                or s.get("ground_contact_time_s") is not None or not s["aftc_enabled"]:
+            return []  # no fault runs, or (AFTC off in the system) runs from the start
         try:
             points = fault_points(trunk.results)
         except RuntimeError:
@@ -178,8 +178,7 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
         # every run is kept on disk (then each is a run of its own)
         branched = set() if keep_runs else {k for k in studies if flies[k]}
         log(f"{len(studies)} no-failure runs" + (
-            f", with their {4 * len(branched)} AFTC fault runs branched from them" if branched
-            else "") + " ...")
+            ", the AFTC fault runs continuing them" if branched else "") + " ...")
         trunks = {k: submit(f"{k}_no_failure", ch, fault="none", branches=Branches(
             AftcAtFaultPoints(), after=EARLIEST) if k in branched else None)
             for k, ch in studies.items()}
@@ -219,11 +218,11 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
         log(f"{len(jobs)} more fault runs on "
             f"{'the cluster' if scheduler else f'{workers} workers'}")
         keys = {f: key for key, f in jobs.items()}
-        t0 = time.perf_counter()
         for n, f in enumerate(as_completed(list(jobs.values())), 1):
             done[keys[f]] = f.result()
             if n % max(1, len(jobs) // 4) == 0 and n < len(jobs):
-                log(f"  {n}/{len(jobs)} fault runs done ({time.perf_counter() - t0:.0f} s)")
+                log(f"  {n}/{len(jobs)} fault runs done ({time.perf_counter() - wall0:.0f} s "
+                    "into the study)")
 
     def rows(k: str, settings=(False, True)) -> list[dict]:
         ref = refs[k]

@@ -375,12 +375,18 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         if branches is not None and status == "completed":
             run = _Run(opt, path, params, slaves, mopt, master, alt, stop)
             trunk = run.result(status, error, recorder, runner, fault, wall0, init_wall, None)
-            planned = branches.plan(trunk)
+            try:
+                planned = branches.plan(trunk)
+            except KeyboardInterrupt:  # a second signal: no branch
+                planned = []
             for b_opt in planned:
                 _check_branch(opt, b_opt)
             for b_opt in planned if saves is not None else ():
+                if any(s.failed_status for s in slaves.values()):
+                    break  # a branch left an FMU failed: the others run from the start
                 results.append(run.branch(b_opt, saves, recorder, origins))
                 if results[-1].summary["status"] == "interrupted":
+                    planned = planned[:len(results)]
                     break
     except Exception as err:
         bad_input = isinstance(err, UsageError | scen.ScenarioError | ssp.SystemStructureError)
@@ -391,9 +397,11 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         stop.closing = True  # a signal now is only recorded: every FMU gets closed
         wall = time.perf_counter() - wall0
         if master is not None:
-            if saves is not None:
-                saves.free()
-            master.close()
+            try:
+                if saves is not None:
+                    saves.free()
+            finally:
+                master.close()
         else:
             for s in slaves.values():
                 s.close()
@@ -408,8 +416,15 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
     if trunk is not None:  # its summary was made before the branches ran (their FMU times)
         result = trunk
         result.summary.update(status=status, error=error)
-        if saves is None and status == "completed":  # an FMU cannot save its state (one of
-            results = [simulate(b_opt) for b_opt in planned]  # another tool): from the start
+        # branches not run from a saved state (an FMU that cannot save one, say one from
+        # another tool, or one that failed in an earlier branch): runs from the start
+        for b_opt in planned[len(results):] if status == "completed" else ():
+            try:
+                results.append(simulate(b_opt))
+            except KeyboardInterrupt:
+                break
+            except Exception as err:  # as the run would end on its own (run_one)
+                results.append(_bare_result(b_opt, params, "failed", str(err)))
     else:
         result = _Run(opt, path, params, slaves, mopt, master, alt, stop).result(
             status, error, recorder, runner, fault, wall0, init_wall, reference, wall=wall)
@@ -527,8 +542,8 @@ class _Saves:
     def before(self, t: float) -> int:
         """The last saving point from which an event at ``t`` still acts where it would in a
         run from the start (events act at the first point within half a step of their time)."""
-        h = self.master.options.step
-        return max(k for k in self.states if self.master.point(k) - 0.5 * h < t)
+        h, point = self.master.options.step, self.master.point
+        return max(k for k in self.states if k == 0 or t > point(k - 1) + 0.5 * h)
 
     def free(self) -> None:
         """Free every saved state (the FMUs' copies live until freed)."""
@@ -602,14 +617,19 @@ class _Run:
         """One branch (see :class:`Branches`): restored, then run to the stop time."""
         wall0 = time.perf_counter()
         master = self.master
-        events = (scen.rudder_fault(opt.fault_time, opt.fault_value_deg)
-                  if opt.fault == "rudder-stuck" else [])
-        runner = scen.ScenarioRunner(events, master, master.structure.units)
-        fault = scheduled_fault(runner.events, self.params, self.slaves, self.mopt.start_time,
-                                origins)
-        _check_run(self.mopt, fault, self.params, self.slaves, "")
-        k = saves.before(fault["time_s"] if fault else math.inf)
-        master.restore_state(saves.states[k])
+        try:  # what would fail before the first step of the run from the start
+            events = (scen.rudder_fault(opt.fault_time, opt.fault_value_deg)
+                      if opt.fault == "rudder-stuck" else [])
+            runner = scen.ScenarioRunner(events, master, master.structure.units)
+            fault = scheduled_fault(runner.events, self.params, self.slaves,
+                                    self.mopt.start_time, origins)
+            _check_run(self.mopt, fault, self.params, self.slaves, "")
+            k = saves.before(fault["time_s"] if fault else math.inf)
+            master.restore_state(saves.states[k])
+        except (UsageError, scen.ScenarioError, SimulationError) as err:
+            return _bare_result(opt, self.params, "failed", str(err))
+        except KeyboardInterrupt:  # a second signal
+            return _bare_result(opt, self.params, "interrupted", None)
         recorder = Recorder()
         recorder.start(master.columns, self.mopt.start_time, self.mopt.stop_time)
         recorder.extend(trunk, k + 1)
@@ -618,6 +638,14 @@ class _Run:
         status, error = _advance(master, runner, [recorder], self.stop, self.alt)
         return replace(self, opt=opt).result(status, error, recorder, runner, fault, wall0, 0.0,
                                              None, branched_from=master.point(k))
+
+
+def _bare_result(opt: RunOptions, params: dict, status: str, error: str | None) -> RunResult:
+    """The result of a run that ended before its first step (as :func:`run_one` reports one
+    that raised)."""
+    return RunResult(np.empty(0, dtype=[("time", "f8")]),
+                     {"status": status, "error": error and " ".join(error.split())}, None,
+                     params, options=opt)
 
 
 def _write_failure(out_dir: Path, error: str, sim_time: float, wall: float) -> None:

@@ -210,3 +210,57 @@ def test_branches_run_from_the_start_when_an_fmu_cannot_save_its_state(built, tm
     (branch,) = trunk.branches
     assert "branched_from_s" not in branch.summary
     assert np.array_equal(branch.results, alone.results)
+
+
+def test_a_branch_that_cannot_run_fails_alone(built):
+    """A branch whose stuck angle is beyond the rudder's travel is a failed branch with the
+    message of its run from the start; the fault-free run and the next branch are unaffected.
+    A fault just over half a step before a save acts at the point before it, as from the start
+    (the save is chosen by the runner's own test)."""
+    from orchestrator.simulation import Branches
+
+    kw = {"stop_time": 11.0, "plots": False, "progress": False, "keep_files": False}
+    edge = math.nextafter(9.995, math.inf)
+    trunk = simulate(fault="none", branches=Branches(lambda run: [
+        replace(run.options, fault="rudder-stuck", fault_time=5.0, fault_value_deg=40.0),
+        replace(run.options, fault="rudder-stuck", fault_time=edge)], after=9.0), **kw)
+    bad, good = trunk.branches
+    assert trunk.summary["status"] == "completed"
+    assert bad.summary["status"] == "failed"
+    assert bad.summary["error"].startswith("--fault-value 40: the rudder cannot stick at 40 deg")
+    with pytest.raises(Exception, match="--fault-value 40: the rudder cannot stick"):
+        simulate(fault="rudder-stuck", fault_time=5.0, fault_value_deg=40.0, **kw)
+    assert good.summary["branched_from_s"] == 9.0
+    alone = simulate(fault="rudder-stuck", fault_time=edge, **kw)
+    assert np.array_equal(good.results, alone.results)
+
+
+def test_a_branch_that_leaves_an_fmu_failed_hands_the_rest_to_runs_from_the_start(
+        built, monkeypatch):
+    """The winch's doStep returns fmi2Fatal in the first branch: that branch fails, no FMU of
+    the system is called again, and the second branch runs from the start."""
+    from fmpy.fmi1 import FMICallException
+
+    from orchestrator import simulation
+    from orchestrator.simulation import Branches
+
+    real, calls = simulation._Run.branch, []
+
+    def branch(self, opt, saves, trunk, origins):
+        if not calls:
+            def fatal(*args):
+                raise FMICallException("fmi2DoStep", 4)
+
+            self.master.slaves["winch"].fmu.doStep = fatal
+        calls.append(opt.fault_time)
+        return real(self, opt, saves, trunk, origins)
+
+    monkeypatch.setattr(simulation._Run, "branch", branch)
+    kw = {"stop_time": 8.0, "plots": False, "progress": False, "keep_files": False}
+    trunk = simulate(fault="none", branches=Branches(lambda run: [
+        replace(run.options, fault="rudder-stuck", fault_time=t) for t in (5.0, 6.0)],
+        after=2.0), **kw)
+    assert calls == [5.0] and trunk.summary["status"] == "completed"
+    first, second = trunk.branches
+    assert first.summary["status"] == "failed" and "winch: doStep failed" in first.summary["error"]
+    assert second.summary["status"] == "completed" and "branched_from_s" not in second.summary

@@ -49,9 +49,11 @@ UNITS: dict[str, dict[str, float]] = {
 
 _KEPT_DICTS: list[dict] = []  # see the module docstring: pythonfmu 0.7 over-releases these
 
-# attributes that describe the instance (its variables, units, caches), not its state
+# attributes that describe the instance (its variables, units, caches, name, resources folder),
+# not its state: a state set into another instance keeps that instance's
 _STRUCTURE = frozenset({"vars", "log_queue", "_cache", "_units", "_outputs", "_real_names",
-                        "_real_inputs", "_bounds"})
+                        "_real_inputs", "_bounds", "instance_name", "resources", "visible",
+                        "guid"})
 _STATE_FORMAT = 1
 
 _CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input,
@@ -227,8 +229,10 @@ class AwesSlave(Fmi2Slave):
         return {id(v): v for v in self._cache.values()}
 
     @staticmethod
-    def _fmu_state_to_bytes(state: FmuState) -> bytes:
+    def _fmu_state_to_bytes(state: FmuState | SerializedFmuState) -> bytes:
         """fmi2SerializeFMUstate: the state as a pickle; cached tables travel as their keys."""
+        if isinstance(state, SerializedFmuState):
+            return state.data  # a deserialized state, serialized again
         buf = io.BytesIO()
         pickler = pickle.Pickler(buf, protocol=pickle.HIGHEST_PROTOCOL)
         pickler.persistent_id = lambda obj: state.tables.get(id(obj))
