@@ -190,7 +190,10 @@ def _document(fmu: Path, package: Path, aero: bool) -> None:
 with numpy (the FMU bundles its own code, pythonfmu and data). Equation numbers refer to the
 paper <i>Fault Tolerant Flight Control for the Traction Phase of Pumping Airborne Wind Energy
 Systems</i>. Parameters outside their min/max make fmi2EnterInitializationMode fail with a
-message naming them.</p>
+message naming them. The FMU's state can be saved, restored and serialized
+(fmi2GetFMUstate, fmi2SetFMUstate, fmi2SerializeFMUstate, ...): a restored instance continues
+exactly as the one the state was taken of. A serialized state is a Python pickle: restore it
+only into this build of the FMU, and only from a source you trust.</p>
 {body}
 <h2>Variables</h2>
 <table border="1" cellspacing="0" cellpadding="3">

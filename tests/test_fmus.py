@@ -125,6 +125,7 @@ def test_each_fmu_documents_itself_for_other_tools(built, name):
     if name in ("aircraft", "controller"):
         assert "<h2>common/rotor.py</h2>" in page and "<h2>aero_default.md</h2>" in page
     assert "Python 3.11" in page and "numpy" in page
+    assert "fmi2SerializeFMUstate" in page and "a source you trust" in page
 
 
 @pytest.mark.parametrize("name", NAMES)
