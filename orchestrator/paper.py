@@ -177,7 +177,7 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
         # the AFTC fault runs continue their no-failure run from its saved states, unless
         # every run is kept on disk (then each is a run of its own)
         branched = set() if keep_runs else {k for k in studies if flies[k]}
-        log(f"{len(studies)} no-failure runs" + (
+        log(f"{len(studies)} no-failure run{'s' * (len(studies) > 1)}" + (
             ", the AFTC fault runs continuing them" if branched else "") + " ...")
         trunks = {k: submit(f"{k}_no_failure", ch, fault="none", branches=Branches(
             AftcAtFaultPoints(), after=EARLIEST) if k in branched else None)
@@ -190,6 +190,9 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
             k = names[f]
             ref = refs[k] = f.result()
             rs = ref["summary"]
+            log(f"  {k}: no-failure run {rs['status']}"
+                + (f" with {len(ref['branches'])} AFTC fault runs" if ref["branches"] else "")
+                + f" ({len(refs)}/{len(trunks)}, {time.perf_counter() - wall0:.0f} s)")
             flown = rs["status"] == "completed" and rs.get("loop_period_s") is not None
             if k == "project" and not flown:
                 raise RuntimeError("the no-failure run did not fly: "
