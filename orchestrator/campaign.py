@@ -126,8 +126,8 @@ def pair_task(archive: bytes, run: int, choice: dict, stop_time: float, fault_af
             run_ = run_one(archive, {**common, "fault_time": tf, "aftc": aftc, **fault},
                            COLUMNS)
         s, cols = run_["summary"], run_["columns"]
-        if s["status"] == "failed":
-            return {**row, "status": f"fault run failed: {s.get('error')}"}
+        if s["status"] == "failed" or not cols:  # or ended before its first step
+            return {**row, "status": f"fault run {s['status']}: {s.get('error')}"}
         avg, mx = distance_to_reference(cols, ref["columns"], tf, period)
         row[f"{prefix}avg_distance_m"] = avg
         row[f"{prefix}max_distance_m"] = mx

@@ -198,9 +198,9 @@ def run_one(archive: bytes, options: dict, columns: tuple[str, ...] = TRAJECTORY
         return {"summary": {"status": "failed", "error": " ".join(str(err).split())},
                 "columns": {}, "branches": []}
 
-    def picked(r) -> dict:
+    def picked(r) -> dict:  # a run that ended before its first step has no columns
         res = r.results
-        return {"summary": r.summary,
-                "columns": {c: np.asarray(res[c]) for c in columns if c in res.dtype.names}}
+        return {"summary": r.summary, "columns": {
+            c: np.asarray(res[c]) for c in columns if c in res.dtype.names} if len(res) else {}}
 
     return {**picked(result), "branches": [picked(b) for b in result.branches]}

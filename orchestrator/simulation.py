@@ -374,18 +374,20 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
             sim_time = master.time - mopt.start_time
         if branches is not None and status == "completed":
             run = _Run(opt, path, params, slaves, mopt, master, alt, stop)
-            trunk = run.result(status, error, recorder, runner, fault, wall0, init_wall, None)
             try:
+                trunk = run.result(status, error, recorder, runner, fault, wall0, init_wall,
+                                   None)
                 planned = branches.plan(trunk)
-            except KeyboardInterrupt:  # a second signal: no branch
-                planned = []
-            for b_opt in planned:
+            except KeyboardInterrupt:  # a second signal: the run is interrupted, no branch
+                trunk, status = None, "interrupted"
+            for b_opt in planned if trunk is not None else ():
                 _check_branch(opt, b_opt)
-            for b_opt in planned if saves is not None else ():
+            for b_opt in planned if trunk is not None and saves is not None else ():
                 if any(s.failed_status for s in slaves.values()):
                     break  # a branch left an FMU failed: the others run from the start
                 results.append(run.branch(b_opt, saves, recorder, origins))
-                if results[-1].summary["status"] == "interrupted":
+                if results[-1].summary["status"] == "interrupted" or stop.pending is not None:
+                    stop.pending = None  # the signal stops the branches, not the run
                     planned = planned[:len(results)]
                     break
     except Exception as err:
@@ -425,6 +427,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
                 break
             except Exception as err:  # as the run would end on its own (run_one)
                 results.append(_bare_result(b_opt, params, "failed", str(err)))
+            if results[-1].summary["status"] == "interrupted":
+                break
     else:
         result = _Run(opt, path, params, slaves, mopt, master, alt, stop).result(
             status, error, recorder, runner, fault, wall0, init_wall, reference, wall=wall)
@@ -546,9 +550,14 @@ class _Saves:
         return max(k for k in self.states if k == 0 or t > point(k - 1) + 0.5 * h)
 
     def free(self) -> None:
-        """Free every saved state (the FMUs' copies live until freed)."""
+        """Free every saved state (the FMUs' copies live until freed); a state an FMU fails to
+        free stays with it, and the others are still freed."""
         for state in self.states.values():
-            self.master.free_state(state)
+            while state.fmus:
+                try:
+                    self.master.free_state(state)
+                except SimulationError:
+                    pass  # that FMU's state is popped and left to it
         self.states.clear()
 
 
@@ -627,6 +636,8 @@ class _Run:
             k = saves.before(fault["time_s"] if fault else math.inf)
             master.restore_state(saves.states[k])
         except (UsageError, scen.ScenarioError, SimulationError) as err:
+            if self.stop.received is not None and isinstance(err, SimulationError):
+                return _bare_result(opt, self.params, "interrupted", None)  # inside an FMU
             return _bare_result(opt, self.params, "failed", str(err))
         except KeyboardInterrupt:  # a second signal
             return _bare_result(opt, self.params, "interrupted", None)
@@ -636,8 +647,11 @@ class _Run:
         for s in self.slaves.values():
             s.wall = 0.0
         status, error = _advance(master, runner, [recorder], self.stop, self.alt)
-        return replace(self, opt=opt).result(status, error, recorder, runner, fault, wall0, 0.0,
-                                             None, branched_from=master.point(k))
+        try:
+            return replace(self, opt=opt).result(status, error, recorder, runner, fault, wall0,
+                                                 0.0, None, branched_from=master.point(k))
+        except KeyboardInterrupt:  # a second signal
+            return _bare_result(opt, self.params, "interrupted", None)
 
 
 def _bare_result(opt: RunOptions, params: dict, status: str, error: str | None) -> RunResult:

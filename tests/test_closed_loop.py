@@ -185,9 +185,11 @@ def test_branches_refuse_what_would_not_equal_a_run_from_the_start(built):
     assert np.array_equal(trunk.branches[0].results, trunk.results)
 
 
-def test_branches_run_from_the_start_when_an_fmu_cannot_save_its_state(built, tmp_path):
+def test_branches_run_from_the_start_when_an_fmu_cannot_save_its_state(built, tmp_path,
+                                                                      monkeypatch):
     """A winch whose model description says canGetAndSetFMUstate="false" (as one from another
-    tool may): the branches are runs from the start, with the same results."""
+    tool may): the branches are runs from the start, with the same results; an interrupted one
+    ends the branching."""
     import zipfile
 
     from orchestrator.simulation import Branches
@@ -210,6 +212,28 @@ def test_branches_run_from_the_start_when_an_fmu_cannot_save_its_state(built, tm
     (branch,) = trunk.branches
     assert "branched_from_s" not in branch.summary
     assert np.array_equal(branch.results, alone.results)
+
+    # Ctrl-C in the first of three such runs stops the others too
+    from orchestrator import master as master_module
+
+    masters, real_init, real_step = [], master_module.Master.__init__, master_module.Master.step
+
+    def init(self, *args, **kwargs):
+        real_init(self, *args, **kwargs)
+        masters.append(self)
+
+    def step(self):
+        if len(masters) == 2 and self is masters[1] and self.k == 50:
+            raise KeyboardInterrupt
+        return real_step(self)
+
+    monkeypatch.setattr(master_module.Master, "__init__", init)
+    monkeypatch.setattr(master_module.Master, "step", step)
+    trunk = simulate(fault="none", branches=Branches(lambda run: [
+        replace(run.options, fault="rudder-stuck", fault_time=t) for t in (5.0, 6.0, 7.0)],
+        after=2.0), **kw)
+    assert trunk.summary["status"] == "completed" and len(masters) == 2
+    assert [b.summary["status"] for b in trunk.branches] == ["interrupted"]
 
 
 def test_a_branch_that_cannot_run_fails_alone(built):

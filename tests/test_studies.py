@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from orchestrator.campaign import draw, run_campaign
@@ -269,6 +270,44 @@ def test_a_no_fault_run_without_loops_says_so(monkeypatch):
     monkeypatch.setattr(campaign, "run_one", run_one)
     row = campaign.pair_task(b"", 0, draw(1, 0, 8.0, 14.0), 45.0, 35.0, False)
     assert row["status"] == "no-fault run completed: no loops" and calls == ["none"]
+
+
+def test_a_fault_run_that_ended_before_its_first_step_is_the_rows_status(monkeypatch):
+    """A branched fault run with no columns (interrupted while it was restored, say) gives the
+    row status 'fault run interrupted: None', not an error in the distances."""
+    from orchestrator import campaign
+
+    ref = {"time": np.linspace(0.0, 45.0, 4501)}
+    ref["controller.pos_L"], ref["controller.pos_M"] = np.cos(ref["time"]), np.sin(ref["time"])
+    ref.update({c: np.zeros(4501) for c in ("aircraft.x", "aircraft.y", "aircraft.z")})
+
+    def run_one(archive, options, columns, branches=None):
+        return {"summary": {"status": "completed", "error": None, "loop_period_s": 6.3,
+                            "false_alarm": False}, "columns": ref,
+                "branches": [{"summary": {"status": "interrupted", "error": None},
+                              "columns": {}}]}
+
+    monkeypatch.setattr(campaign, "run_one", run_one)
+    row = campaign.pair_task(b"", 0, draw(1, 0, 8.0, 14.0), 45.0, 35.0, False)
+    assert row["status"] == "fault run interrupted: None"
+
+
+def test_a_worker_sends_no_columns_for_a_branch_that_never_stepped(built):
+    """run_one: a branch that failed before its first step comes back with its message and no
+    columns (so a study's `not cols` test sees it), beside its fault-free run's."""
+    from dataclasses import replace
+
+    from orchestrator.parallel import TRAJECTORY, run_one, system_archive
+    from orchestrator.simulation import Branches
+
+    out = run_one(system_archive(None, (), ()),
+                  {"fault": "none", "stop_time": 3.0, "plots": False, "keep_files": False},
+                  TRAJECTORY, None, Branches(lambda run: [replace(
+                      run.options, fault="rudder-stuck", fault_time=2.0, fault_value_deg=40.0)]))
+    assert out["summary"]["status"] == "completed" and len(out["columns"]["time"]) == 301
+    (branch,) = out["branches"]
+    assert branch["columns"] == {} and branch["summary"]["status"] == "failed"
+    assert "cannot stick at 40 deg" in branch["summary"]["error"]
 
 
 def test_the_stuck_angle_is_drawn_last_and_carried_by_the_replay():
