@@ -76,6 +76,11 @@ class _DeferredStop:
             stop, self.pending = self.pending, None
             raise stop
 
+    def consume(self) -> bool:
+        """Whether a stop was asked for and not yet raised; it is then taken as handled."""
+        pending, self.pending = self.pending, None
+        return pending is not None
+
     def close(self) -> None:
         """Put the previous handlers back."""
         for sig, previous in self._previous.items():
@@ -339,8 +344,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         if opt.order and sorted(opt.order) != sorted(slaves):
             raise UsageError(f"--order must name every component once: {', '.join(slaves)}")
         master = Master(structure, slaves, mopt)
-        if opt.fault == "rudder-stuck":
-            events += scen.rudder_fault(opt.fault_time, opt.fault_value_deg)
+        events += _fault_events(opt)
         if opt.scenario_file:
             events += scen.load(opt.scenario_file)
         runner = scen.ScenarioRunner(events, master, structure.units)
@@ -386,9 +390,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
                 if any(s.failed_status for s in slaves.values()):
                     break  # a branch left an FMU failed: the others run from the start
                 results.append(run.branch(b_opt, saves, recorder, origins))
-                if results[-1].summary["status"] == "interrupted" or stop.pending is not None:
-                    stop.pending = None  # the signal stops the branches, not the run
-                    planned = planned[:len(results)]
+                if stop.consume() or results[-1].summary["status"] == "interrupted":
+                    planned = planned[:len(results)]  # a signal stops the branches, not the run
                     break
     except Exception as err:
         bad_input = isinstance(err, UsageError | scen.ScenarioError | ssp.SystemStructureError)
@@ -627,9 +630,7 @@ class _Run:
         wall0 = time.perf_counter()
         master = self.master
         try:  # what would fail before the first step of the run from the start
-            events = (scen.rudder_fault(opt.fault_time, opt.fault_value_deg)
-                      if opt.fault == "rudder-stuck" else [])
-            runner = scen.ScenarioRunner(events, master, master.structure.units)
+            runner = scen.ScenarioRunner(_fault_events(opt), master, master.structure.units)
             fault = scheduled_fault(runner.events, self.params, self.slaves,
                                     self.mopt.start_time, origins)
             _check_run(self.mopt, fault, self.params, self.slaves, "")
@@ -694,6 +695,13 @@ def scheduled_fault(events: list[scen.Event], params: dict, slaves: dict[str, Sl
     return {"type": "rudder-stuck", "time_s": t, "value": round(math.degrees(angle), 9),
             "unit": "deg", "origin": source,
             "value_origin": angles[-1].origin if angles else origin("rudder_stuck_angle")}
+
+
+def _fault_events(opt: RunOptions) -> list[scen.Event]:
+    """The events of ``--fault``: the rudder sticking at ``fault_time`` (none for 'none')."""
+    if opt.fault == "rudder-stuck":
+        return scen.rudder_fault(opt.fault_time, opt.fault_value_deg)
+    return []
 
 
 def _check_run(mopt: MasterOptions, fault: dict | None, params: dict,
