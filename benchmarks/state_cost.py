@@ -13,23 +13,15 @@ import argparse
 import statistics
 import time
 
-from orchestrator import ssp
-from orchestrator.master import Master, MasterOptions, Slave
-from orchestrator.simulation import RunOptions, assemble_parameters, resolve_structure
+from orchestrator.simulation import open_system
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=50)
     args = parser.parse_args()
-    structure = ssp.read(resolve_structure(RunOptions()))
-    slaves = {n: Slave(n, c.path) for n, c in structure.components.items()}
-    master = None
-    try:
-        ssp.check(structure, {n: s.md for n, s in slaves.items()})
-        master = Master(structure, slaves, MasterOptions(step=0.01, stop_time=70.0))
-        master.initialize(assemble_parameters(
-            structure, {n: s.variables for n, s in slaves.items()}, RunOptions(fault="none")))
+    with open_system(fault="none") as (master, params):
+        master.initialize(params)
         t0 = time.perf_counter()
         while master.time < 35.0 - 1e-9:
             master.step()
@@ -46,12 +38,9 @@ def main() -> None:
             restore.append(t2 - t1)
             free.append(time.perf_counter() - t2)
         state = master.save_state()
-        sizes = {n: len(bytes(slaves[n].fmu.serializeFMUstate(state.fmus[n])))
+        sizes = {n: len(bytes(master.slaves[n].fmu.serializeFMUstate(state.fmus[n])))
                  for n in master.order}
         master.free_state(state)
-    finally:
-        (master.close() if master else [s.close() for s in slaves.values()])
-        structure.close()
     ms = 1e3
     print(f"whole system at 35 s, median of {args.repeat}:")
     print(f"  save_state    {ms * statistics.median(save):6.2f} ms")

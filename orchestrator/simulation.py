@@ -8,12 +8,13 @@ and frees every FMU.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import shutil
 import signal
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -281,6 +282,66 @@ def _default_out() -> Path:
     return path
 
 
+def master_options(opt: RunOptions, structure: ssp.SystemStructure,
+                   slaves: dict[str, Slave]) -> MasterOptions:
+    """The master's step, times, algorithm and order: the options', else the structure's
+    (its DefaultExperiment and master annotation), else the defaults; UsageError if bad."""
+    m = structure.master
+    mopt = MasterOptions(
+        step=opt.step or float(m.get("stepSize", 0.01)),
+        start_time=structure.start_time,
+        stop_time=opt.stop_time if opt.stop_time is not None else (
+            structure.stop_time or 70.0),
+        algorithm=opt.algorithm or m.get("algorithm", "gauss-seidel"),
+        order=opt.order or (m["order"].split() if "order" in m else None))
+    if not (math.isfinite(mopt.stop_time) and mopt.stop_time > mopt.start_time):
+        raise UsageError(f"--stop-time {mopt.stop_time}: must be a finite time after the "
+                         f"start time, {mopt.start_time:g} s")
+    if not 0 < mopt.step <= mopt.stop_time - mopt.start_time:
+        raise UsageError(f"--step {mopt.step}: must be above 0 and at most the simulated "
+                         f"time, {mopt.stop_time - mopt.start_time:g} s")
+    if opt.order and sorted(opt.order) != sorted(slaves):
+        raise UsageError(f"--order must name every component once: {', '.join(slaves)}")
+    return mopt
+
+
+@contextlib.contextmanager
+def open_system(options: RunOptions | None = None, **kwargs
+                ) -> Iterator[tuple[Master, dict[str, dict[str, object]]]]:
+    """For scripts that step the system themselves: the system a run of ``options`` (fields of
+    :class:`RunOptions` as keywords) would load, checked, as a :class:`Master` not yet
+    initialized, and the parameters the run would give it. Every FMU is closed on exit.
+    Events (the fault, a scenario file) are not applied: the script sets or holds inputs.
+
+        with open_system(fault="none") as (master, params):
+            master.initialize(params)
+            while master.k < master.n_steps:
+                master.step()
+    """
+    opt = options or RunOptions()
+    if kwargs:
+        opt = RunOptions(**{**asdict(opt), **kwargs})
+    structure = ssp.read(resolve_structure(opt), fmu_dirs=[BUILD_DIR / "fmus"],
+                         replacements=ssp.parse_replacements(opt.replace))
+    slaves: dict[str, Slave] = {}
+    master = None
+    try:
+        for name, comp in structure.components.items():
+            slaves[name] = Slave(name, comp.path, debug=opt.debug)
+        ssp.check(structure, {n: s.md for n, s in slaves.items()})
+        params = assemble_parameters(structure, {n: s.variables for n, s in slaves.items()},
+                                     opt)
+        master = Master(structure, slaves, master_options(opt, structure, slaves))
+        yield master, params
+    finally:
+        if master is not None:
+            master.close()
+        else:
+            for s in slaves.values():
+                s.close()
+        structure.close()
+
+
 def simulate(options: RunOptions | None = None, observers: list[Observer] | None = None,
              branches: Branches | None = None, **kwargs) -> RunResult:
     """Run a system structure; keyword arguments override fields of :class:`RunOptions`.
@@ -327,22 +388,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         origins: dict[tuple[str, str], str] = {}
         params = assemble_parameters(structure, {n: s.variables for n, s in slaves.items()},
                                      opt, origins)
-        m = structure.master
-        mopt = MasterOptions(
-            step=opt.step or float(m.get("stepSize", 0.01)),
-            start_time=structure.start_time,
-            stop_time=opt.stop_time if opt.stop_time is not None else (
-                structure.stop_time or 70.0),
-            algorithm=opt.algorithm or m.get("algorithm", "gauss-seidel"),
-            order=opt.order or (m["order"].split() if "order" in m else None))
-        if not (math.isfinite(mopt.stop_time) and mopt.stop_time > mopt.start_time):
-            raise UsageError(f"--stop-time {mopt.stop_time}: must be a finite time after the "
-                             f"start time, {mopt.start_time:g} s")
-        if not 0 < mopt.step <= mopt.stop_time - mopt.start_time:
-            raise UsageError(f"--step {mopt.step}: must be above 0 and at most the simulated "
-                             f"time, {mopt.stop_time - mopt.start_time:g} s")
-        if opt.order and sorted(opt.order) != sorted(slaves):
-            raise UsageError(f"--order must name every component once: {', '.join(slaves)}")
+        mopt = master_options(opt, structure, slaves)
         master = Master(structure, slaves, mopt)
         events += _fault_events(opt)
         if opt.scenario_file:

@@ -11,7 +11,7 @@ import pytest
 
 from orchestrator import scenario, ssp
 from orchestrator.master import Master, MasterOptions, SimulationError, Slave, stepping_order
-from orchestrator.simulation import RunOptions, assemble_parameters
+from orchestrator.simulation import open_system
 
 FIXTURES = Path(__file__).parent / "fixtures"
 SYSTEM = np.array([[-1.0, 0.8], [-1.5, -3.0]])  # x' = -x + 0.8 z, z' = -3 z - 1.5 x
@@ -299,20 +299,14 @@ def test_a_saved_state_replays_the_closed_loop_bit_for_bit(built):
     the same 3 s give the same values bit for bit (every FMU's integrators, filters, detector,
     sampled controller clock and wind generator, and the master's connection values, are in the
     state). Restored once more (a state is reusable) and run without the fault, they differ."""
-    structure = ssp.read(built["ssp:SystemStructure"])
-    slaves = {n: Slave(n, c.path) for n, c in structure.components.items()}
-    master = None
-    try:
-        ssp.check(structure, {n: s.md for n, s in slaves.items()})
-        master = Master(structure, slaves, MasterOptions(step=0.01, stop_time=34.0))
-        master.initialize(assemble_parameters(structure, {n: s.variables for n, s in
-                                                          slaves.items()}, RunOptions()))
+    with open_system(fault="none", stop_time=34.0) as (master, params):
+        master.initialize(params)
         while master.time < 30.0 - 1e-9:
             master.step()
         saved = master.save_state()
 
         def branch(events) -> np.ndarray:
-            runner = scenario.ScenarioRunner(events, master, structure.units)
+            runner = scenario.ScenarioRunner(events, master, master.structure.units)
             rows = []
             while master.k < master.n_steps:
                 runner.apply(master.time, 0.01)
@@ -328,9 +322,6 @@ def test_a_saved_state_replays_the_closed_loop_bit_for_bit(built):
         healthy = branch([])
         master.free_state(saved)
         master.free_state(saved)  # freeing twice is harmless
-    finally:
-        (master.close() if master else [s.close() for s in slaves.values()])
-        structure.close()
     assert first.shape == (400, len(master.columns)) and np.isfinite(first).all()
     assert np.array_equal(first, again)
     rudder = master.columns.index("aircraft.rudder")
