@@ -105,6 +105,16 @@ def fault_points(ref: dict, near: float = 35.0, earliest: float = EARLIEST) -> d
     return out
 
 
+def _flown(summary: dict) -> bool:
+    """A no-failure run that completed and flew loops (else the study has no loop period)."""
+    return summary["status"] == "completed" and summary.get("loop_period_s") is not None
+
+
+def _kept_up(summary: dict) -> bool:
+    """A run that did not reach the ground (a variant's no-failure run must not, to compare)."""
+    return summary.get("ground_contact_time_s") is None
+
+
 class AftcAtFaultPoints:
     """Branches' plan: the AFTC fault runs at the four fault points of a no-failure run that
     flies (none for one that fails, has no loop or reaches the ground)."""
@@ -113,8 +123,7 @@ class AftcAtFaultPoints:
         from dataclasses import replace
 
         s = trunk.summary
-        if s["status"] != "completed" or s.get("loop_period_s") is None \
-                or s.get("ground_contact_time_s") is not None or not s["aftc_enabled"]:
+        if not (_flown(s) and _kept_up(s)) or not s["aftc_enabled"]:
             return []  # no fault runs, or (AFTC off in the system) runs from the start
         try:
             points = fault_points(trunk.results)
@@ -193,11 +202,11 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
             log(f"  {k}: no-failure run {rs['status']}"
                 + (f" with {len(ref['branches'])} AFTC fault runs" if ref["branches"] else "")
                 + f" ({len(refs)}/{len(trunks)}, {time.perf_counter() - wall0:.0f} s)")
-            flown = rs["status"] == "completed" and rs.get("loop_period_s") is not None
+            flown = _flown(rs)
             if k == "project" and not flown:
                 raise RuntimeError("the no-failure run did not fly: "
                                    f"{rs.get('error', rs['status'])}")
-            if not flies[k] or not flown or rs.get("ground_contact_time_s") is not None:
+            if not flies[k] or not flown or not _kept_up(rs):
                 continue  # the variant does not fly without a fault: nothing to compare
             try:
                 points[k] = fault_points(ref["columns"])
