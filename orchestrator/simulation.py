@@ -305,6 +305,39 @@ def master_options(opt: RunOptions, structure: ssp.SystemStructure,
     return mopt
 
 
+class _Loaded:
+    """A system as a run loads it: the structure, then its FMUs, checked, then the Master.
+    close() closes whatever of it was loaded, however far loading got."""
+
+    def __init__(self, path: Path, opt: RunOptions):
+        self.structure = ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"],
+                                  replacements=ssp.parse_replacements(opt.replace))
+        self.slaves: dict[str, Slave] = {}
+        self.master: Master | None = None
+
+    def load(self, opt: RunOptions, origins: dict[tuple[str, str], str] | None = None
+             ) -> tuple[Master, dict[str, dict[str, object]]]:
+        """Instantiate and check every FMU and make the Master; it and the run's parameters."""
+        for name, comp in self.structure.components.items():
+            self.slaves[name] = Slave(name, comp.path, debug=opt.debug)
+        ssp.check(self.structure, {n: s.md for n, s in self.slaves.items()})
+        params = assemble_parameters(
+            self.structure, {n: s.variables for n, s in self.slaves.items()}, opt, origins)
+        self.master = Master(self.structure, self.slaves,
+                             master_options(opt, self.structure, self.slaves))
+        return self.master, params
+
+    def close(self) -> None:
+        try:
+            if self.master is not None:
+                self.master.close()
+            else:
+                for s in self.slaves.values():
+                    s.close()
+        finally:
+            self.structure.close()
+
+
 @contextlib.contextmanager
 def open_system(options: RunOptions | None = None, **kwargs
                 ) -> Iterator[tuple[Master, dict[str, dict[str, object]]]]:
@@ -321,25 +354,11 @@ def open_system(options: RunOptions | None = None, **kwargs
     opt = options or RunOptions()
     if kwargs:
         opt = RunOptions(**{**asdict(opt), **kwargs})
-    structure = ssp.read(resolve_structure(opt), fmu_dirs=[BUILD_DIR / "fmus"],
-                         replacements=ssp.parse_replacements(opt.replace))
-    slaves: dict[str, Slave] = {}
-    master = None
+    system = _Loaded(resolve_structure(opt), opt)
     try:
-        for name, comp in structure.components.items():
-            slaves[name] = Slave(name, comp.path, debug=opt.debug)
-        ssp.check(structure, {n: s.md for n, s in slaves.items()})
-        params = assemble_parameters(structure, {n: s.variables for n, s in slaves.items()},
-                                     opt)
-        master = Master(structure, slaves, master_options(opt, structure, slaves))
-        yield master, params
+        yield system.load(opt)
     finally:
-        if master is not None:
-            master.close()
-        else:
-            for s in slaves.values():
-                s.close()
-        structure.close()
+        system.close()
 
 
 def simulate(options: RunOptions | None = None, observers: list[Observer] | None = None,
@@ -362,10 +381,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
             not Path(opt.out_dir).is_dir():
         raise UsageError(f"--out {opt.out_dir}: exists and is not a folder")
     path = resolve_structure(opt)
-    structure = ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"],
-                         replacements=ssp.parse_replacements(opt.replace))
-    slaves: dict[str, Slave] = {}
-    master = None
+    system = _Loaded(path, opt)
+    structure, slaves, master = system.structure, system.slaves, None
     saves = None
     if not opt.keep_files:
         out_dir = Path(mkdtemp("awes_run_"))
@@ -382,14 +399,9 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
     results: list[RunResult] = []
     trunk = None
     try:
-        for name, comp in structure.components.items():
-            slaves[name] = Slave(name, comp.path, debug=opt.debug)
-        ssp.check(structure, {n: s.md for n, s in slaves.items()})
         origins: dict[tuple[str, str], str] = {}
-        params = assemble_parameters(structure, {n: s.variables for n, s in slaves.items()},
-                                     opt, origins)
-        mopt = master_options(opt, structure, slaves)
-        master = Master(structure, slaves, mopt)
+        master, params = system.load(opt, origins)
+        mopt = master.options
         events += _fault_events(opt)
         if opt.scenario_file:
             events += scen.load(opt.scenario_file)
@@ -447,17 +459,11 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
     finally:
         stop.closing = True  # a signal now is only recorded: every FMU gets closed
         wall = time.perf_counter() - wall0
-        if master is not None:
-            try:
-                if saves is not None:
-                    saves.free()
-            finally:
-                master.close()
-        else:
-            for s in slaves.values():
-                s.close()
-        structure.close()
-        stop.close()
+        with contextlib.ExitStack() as closing:  # in this order, each even if one before fails
+            closing.callback(stop.close)
+            closing.callback(system.close)
+            if saves is not None:
+                saves.free()
         if not opt.keep_files:
             shutil.rmtree(out_dir, ignore_errors=True)
 
