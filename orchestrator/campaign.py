@@ -15,6 +15,7 @@ rows beyond a smaller ``--runs`` of a later call.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import itertools
 import json
@@ -77,8 +78,10 @@ def replay_commands(row: dict, stop_time: float, out: str, system: str = ""
     common = (f"{system + ' ' if system else ''}--wind {row['wind_mps']} --seed {row['seed']} "
               f"--stop-time {stop_time:g} --no-plots")
     ref = f"{out}/replay_{row['run']}_no_fault"
+    aftc = "--set=controller.aftc_enabled=true " if row.get("aftc_forced") else ""
     return (f"awes-cosim run {common} --fault none --out {ref}",
-            f"awes-cosim run {common} --fault rudder-stuck --fault-time {row['fault_time_s']} "
+            f"awes-cosim run {common} {aftc}--fault rudder-stuck "
+            f"--fault-time {row['fault_time_s']} "
             f"--fault-value {float(row.get('fault_value_deg') or 0.0):g} "
             f"--reference {ref} --out {out}/replay_{row['run']}_fault")
 
@@ -112,6 +115,7 @@ def pair_task(archive: bytes, run: int, choice: dict, stop_time: float, fault_af
     rs = ref["summary"]
     row["false_alarm"] = rs.get("false_alarm")
     row["loop_period_s"] = rs.get("loop_period_s")
+    row["aftc_forced"] = rs.get("aftc_enabled") is False  # the fault run's AFTC is on (replay)
     if rs["status"] != "completed" or rs.get("loop_period_s") is None:
         return {**row, "status": f"no-fault run {rs['status']}: {rs.get('error') or 'no loops'}"}
     tf = phase_time(ref["columns"], choice["fault_phase_deg"], fault_after)
@@ -251,12 +255,19 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
     overrides = tuple(overrides)
     refuse_owned(overrides, OWNED)
     # the system, and every value a row can set, checked before any output
-    archive = system_archive(structure, replace, tuple(
-        {"overrides": list(overrides), "wind": w, "fault": "rudder-stuck", "aftc": aftc}
-        for w in (wind_min, wind_max) for aftc in (True, False)))
+    try:
+        archive = system_archive(structure, replace, tuple(
+            {"overrides": list(overrides), "wind": w, "fault": "rudder-stuck", "aftc": aftc,
+             "stop_time": stop_time, "fault_time": fault_after, "fault_value_deg": angle}
+            for w in (wind_min, wind_max) for aftc in (True, False)
+            for angle in {-fault_value_max, fault_value_max}))
+    except UsageError as err:  # the extremes of the drawn angle: say which option they are
+        if not str(err).startswith("--fault-value "):
+            raise
+        raise UsageError(f"--fault-value-max {fault_value_max:g}: "
+                         f"{str(err).split(': ', 1)[1]}") from None
     system = [str(Path(structure).resolve())] if structure else []
     system += [f"--replace={name}={fmu}" for name, fmu in parse_replacements(replace).items()]
-    out.mkdir(parents=True, exist_ok=True)
     table = out / "campaign.csv"
     settings = {"seed": seed, "wind_min": wind_min, "wind_max": wind_max,
                 "stop_time": stop_time, "fault_after": fault_after, "no_aftc_too": no_aftc_too,
@@ -277,22 +288,24 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
         differences = settings_differences(before, settings)
         if differences:
             raise UsageError(f"{out}: " + "; ".join(differences) + "; use another --out")
-    settings_file.write_text(json.dumps(settings, indent=2) + "\n")
     new_file = not table.exists()
     done = _read_done(table)
     todo = [i for i in range(runs) if i not in done]
     if not new_file:
         log(resume_line(table, runs, done))
-    bar = _Bar(len(todo), enabled=progress)
-    with table.open("a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
-        if new_file:
-            writer.writeheader()
-            f.flush()
-        if todo:
-            from dask.distributed import as_completed
+    # the cluster first: a scheduler that cannot be reached leaves --out as it was
+    with (dask_client(workers, scheduler) if todo else contextlib.nullcontext()) as client:
+        out.mkdir(parents=True, exist_ok=True)
+        settings_file.write_text(json.dumps(settings, indent=2) + "\n")
+        bar = _Bar(len(todo), enabled=progress)
+        with table.open("a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
+            if new_file:
+                writer.writeheader()
+                f.flush()
+            if todo:
+                from dask.distributed import as_completed
 
-            with dask_client(workers, scheduler) as client:
                 shared = client.scatter(archive, broadcast=True)
                 choices = {i: draw(seed, i, wind_min, wind_max, fault_value_max) for i in todo}
                 futures = {client.submit(pair_task, shared, i, choices[i], stop_time,
@@ -309,7 +322,7 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                     f.flush()
                     done[row["run"]] = {k: _cell(row.get(k)) for k in FIELDS}
                     bar.step()
-    bar.close()
+        bar.close()
     rows = [done[i] for i in sorted(done)]  # what campaign.csv holds, also beyond --runs
     plot_campaign(rows, out, no_aftc_too)
     (out / "campaign_summary.json").write_text(

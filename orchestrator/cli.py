@@ -54,9 +54,9 @@ def add_study_options(p: argparse.ArgumentParser, scope: str) -> None:
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("structure", nargs="?", metavar="SSP_OR_SSD",
                    help="system structure to run (default: the built reference system)")
-    p.add_argument("--variant", default="SystemStructure",
-                   help="built variant of ssp/ to run when no file is given "
-                        "(SystemStructure, no_aftc; default %(default)s)")
+    p.add_argument("--variant",
+                   help="built variant of ssp/ to run instead of a file (SystemStructure, "
+                        "no_aftc; default SystemStructure)")
     p.add_argument("--wind", type=float, metavar="M_PER_S",
                    help="mean wind speed (default: the structure's, 12 m/s)")
     p.add_argument("--turbulence", type=float, metavar="FRACTION",
@@ -64,8 +64,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                         "structure's, 0.1 as in the paper)")
     p.add_argument("--seed", type=int, metavar="N",
                    help="seed of the wind perturbation (default: the structure's, 1)")
-    p.add_argument("--stop-time", type=positive(float), default=70.0, metavar="S",
-                   help="simulated time (default %(default)s s)")
+    p.add_argument("--stop-time", type=positive(float), metavar="S",
+                   help="time the run ends (default: the structure's stopTime, 70 s)")
     p.add_argument("--step", type=positive(float), metavar="S",
                    help="communication step, at most the controller's sample period (default: "
                         "the structure's, 0.01 s); a stop time off the step grid ends with a "
@@ -76,10 +76,11 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="Gauss-Seidel order, every component once, comma separated")
     p.add_argument("--fault", choices=("rudder-stuck", "none"), default="rudder-stuck",
                    help="actuator fault (default %(default)s)")
-    p.add_argument("--fault-time", type=float, default=35.0, metavar="S",
-                   help="time the rudder sticks (default %(default)s s)")
-    p.add_argument("--fault-value", type=float, default=0.0, metavar="DEG",
-                   help="angle the rudder sticks at (default %(default)s deg)")
+    p.add_argument("--fault-time", type=float, metavar="S",
+                   help="time the rudder sticks (default 35 s; a run that ends before has no "
+                        "fault unless --fault-value is given)")
+    p.add_argument("--fault-value", type=float, metavar="DEG",
+                   help="angle the rudder sticks at (default 0 deg)")
     p.add_argument("--no-aftc", action="store_true",
                    help="switch the rotor recovery off (detection still runs)")
     add_set_option(p)
@@ -125,14 +126,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _run(args) -> int:
-    from .simulation import RunOptions, simulate
+    from .simulation import RunOptions, UsageError, simulate
 
+    defaults = RunOptions()
+    if args.fault == "none":
+        given = [f"--fault-{k} {v:g}" for k, v in (("time", args.fault_time),
+                                                    ("value", args.fault_value)) if v is not None]
+        if given:
+            raise UsageError(f"{' '.join(given)}: the run has no fault (--fault none)")
     opt = RunOptions(
-        structure=args.structure, variant=args.variant, stop_time=args.stop_time,
+        structure=args.structure, variant=args.variant or defaults.variant,
+        stop_time=args.stop_time,
         step=args.step, algorithm=args.algorithm,
         order=args.order.split(",") if args.order else None, wind=args.wind,
         turbulence=args.turbulence, seed=args.seed, fault=args.fault,
-        fault_time=args.fault_time, fault_value_deg=args.fault_value,
+        fault_time=args.fault_time,
+        fault_value_deg=args.fault_value,
         aftc=False if args.no_aftc else None, overrides=args.overrides, replace=args.replace,
         scenario_file=args.scenario, out_dir=args.out, plots=not args.no_plots,
         progress=not args.quiet, reference=args.reference, debug=args.debug)

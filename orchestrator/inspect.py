@@ -35,12 +35,16 @@ def _fmu_table(md) -> list[str]:
 
 
 def _range(v) -> str:
-    """The model description's min/max as '>= a', '<= b' or '[a, b]'; '' when unbounded."""
+    """The model description's min/max as '>= a', '> 0', '<= b', '[a, b]' or '(0, b]', a
+    String's choices as 'a | b'; '' when unbounded."""
+    if ssp.choices(v):
+        return " | ".join(ssp.choices(v))
     lo, hi = getattr(v, "min", None), getattr(v, "max", None)
+    strict = ssp.above_zero(v) and lo is not None and float(lo) == 0.0
     if lo is not None and hi is not None:
-        return f"[{float(lo):.6g}, {float(hi):.6g}]"
+        return f"{'(' if strict else '['}{float(lo):.6g}, {float(hi):.6g}]"
     if lo is not None:
-        return f">= {float(lo):.6g}"
+        return f"{'>' if strict else '>='} {float(lo):.6g}"
     return "" if hi is None else f"<= {float(hi):.6g}"
 
 

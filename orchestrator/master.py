@@ -30,6 +30,7 @@ import math
 import re
 import shutil
 import time
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -160,10 +161,20 @@ class MasterOptions:
 def read_description(fmu_path: Path):
     """fmpy's model description of an FMU; FmuError naming the file if it cannot be read."""
     try:
-        return fmpy.read_model_description(str(fmu_path), validate=False)
+        md = fmpy.read_model_description(str(fmu_path), validate=False)
     except Exception as err:
         raise FmuError(f"{fmu_path}: not a readable FMU ({type(err).__name__}: "
                        f"{' '.join(str(err).split())})") from None
+    path = Path(fmu_path)
+    if path.is_dir():
+        xml = (path / "modelDescription.xml").read_bytes()
+    elif zipfile.is_zipfile(path):
+        with zipfile.ZipFile(path) as z:
+            xml = z.read("modelDescription.xml")
+    else:  # a modelDescription.xml itself
+        xml = path.read_bytes()
+    ssp.note_vendor_annotations(md, xml)
+    return md
 
 
 def read_cosimulation_description(fmu_path: Path):

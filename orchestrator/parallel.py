@@ -14,7 +14,9 @@ import functools
 import hashlib
 import os
 import shutil
+import signal
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -110,8 +112,18 @@ def dask_client(workers: int = 2, scheduler: str | None = None):
         finally:
             client.close()
         return
-    cluster = LocalCluster(n_workers=max(1, int(workers)), threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    # The workers are started ignoring SIGINT (an ignored signal stays ignored in a child): a
+    # Ctrl-C reaches the whole process group, and this process, not each worker, ends the study
+    # and stops them (else every worker prints Dask's tracebacks of its own shutdown).
+    main = threading.current_thread() is threading.main_thread()  # signals are set there only
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        cluster = LocalCluster(n_workers=max(1, int(workers)), threads_per_worker=1,
+                               processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR)
+    finally:
+        if main:  # None: a handler not set from Python, taken as the default
+            signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
     client = Client(cluster)
     try:
         yield client

@@ -29,6 +29,8 @@ from .scratch import mkdtemp
 from .summary import distance_to_reference, summarize
 
 DEFAULT_VARIANT = "SystemStructure"
+DEFAULT_FAULT_TIME = 35.0  # s, the paper's: the bottom of a loop
+MAX_STEPS = 1e7  # communication steps a run may have: results.csv takes 1.3 kB a step (13 GB)
 
 
 class UsageError(ValueError):
@@ -95,7 +97,7 @@ class RunOptions:
 
     structure: str | None = None  # .ssp or .ssd; None: the built variant below
     variant: str = DEFAULT_VARIANT
-    stop_time: float | None = 70.0
+    stop_time: float | None = None  # None: the structure's stopTime, else 70 s
     step: float | None = None
     algorithm: str | None = None
     order: list[str] | None = None
@@ -103,8 +105,8 @@ class RunOptions:
     turbulence: float | None = None
     seed: int | None = None
     fault: str = "rudder-stuck"
-    fault_time: float = 35.0
-    fault_value_deg: float = 0.0
+    fault_time: float | None = None  # None: DEFAULT_FAULT_TIME (see _fault_events)
+    fault_value_deg: float | None = None  # None: 0 deg
     aftc: bool | None = None
     overrides: list[str] = field(default_factory=list)
     replace: list[str] = field(default_factory=list)  # COMPONENT=FMU: swap a subsystem
@@ -143,6 +145,9 @@ def _stale(target: Path) -> bool:
 def resolve_structure(opt: RunOptions) -> Path:
     """The structure file to run, building FMUs and archives first when they are missing."""
     if opt.structure:
+        if opt.variant != DEFAULT_VARIANT:
+            raise UsageError(f"--variant {opt.variant}: a structure file is given too "
+                             f"({opt.structure}); a variant names a built system instead of one")
         return Path(opt.structure)
     target = BUILD_DIR / "ssp" / f"{opt.variant}.ssp"
     if not (SSP_SOURCE / f"{opt.variant}.ssd").exists():
@@ -221,9 +226,14 @@ def assemble_parameters(structure: ssp.SystemStructure, variables: dict[str, dic
             raise UsageError(f"{flag}: the system has no {comp}.{var}")
         params[comp][var] = value
         where[comp, var] = f"{flag} {value}"
+    by_option = {(comp, var): where[comp, var] for comp, var, _, _ in convenience}
     for text in opt.overrides:
         comp, var, value = parse_override(text)
         flag = f"--set {text}"
+        if (comp, var) in by_option:
+            raise UsageError(f"{flag}: {by_option[comp, var]} sets {comp}.{var} too; give one "
+                             "of them")
+        by_option[comp, var] = flag
         if comp not in variables:
             raise UsageError(f"{flag}: no component '{comp}' "
                              f"(components: {', '.join(variables)})")
@@ -258,8 +268,23 @@ def check_options(structure: ssp.SystemStructure, options: list[RunOptions]) -> 
                     for n, c in structure.components.items()}
     ssp.check(structure, descriptions)
     variables = {n: {v.name: v for v in md.modelVariables} for n, md in descriptions.items()}
+    described = {n: _Described(v) for n, v in variables.items()}
     for opt in options:
-        assemble_parameters(structure, variables, opt)
+        params = assemble_parameters(structure, variables, opt)
+        mopt = master_options(opt, structure, described)
+        fault = scheduled_fault(sorted(_fault_events(opt, mopt.stop_time),
+                                       key=lambda e: e.time), params,
+                                described, mopt.start_time)
+        _check_run(mopt, fault, params, described, f"--step {mopt.step:g}" if opt.step else
+                   f"{structure.source}: communication step {mopt.step:g} s")
+
+
+@dataclass
+class _Described:
+    """A component as its model description gives it: what _param and master_options read of
+    a Slave (its variables by name), for checks before any FMU is loaded."""
+
+    variables: dict
 
 
 def _param(params: dict, comp: str, name: str, slaves: dict[str, Slave], default=None):
@@ -294,12 +319,23 @@ def master_options(opt: RunOptions, structure: ssp.SystemStructure,
             structure.stop_time or 70.0),
         algorithm=opt.algorithm or m.get("algorithm", "gauss-seidel"),
         order=opt.order or (m["order"].split() if "order" in m else None))
+    file = structure.source
     if not (math.isfinite(mopt.stop_time) and mopt.stop_time > mopt.start_time):
-        raise UsageError(f"--stop-time {mopt.stop_time}: must be a finite time after the "
-                         f"start time, {mopt.start_time:g} s")
+        raise UsageError(f"{'--stop-time' if opt.stop_time is not None else 'stop time'} "
+                         f"{mopt.stop_time:g}: must be a finite time after the start time, "
+                         f"{mopt.start_time:g} s ({file})")
     if not 0 < mopt.step <= mopt.stop_time - mopt.start_time:
-        raise UsageError(f"--step {mopt.step}: must be above 0 and at most the simulated "
-                         f"time, {mopt.stop_time - mopt.start_time:g} s")
+        raise UsageError(f"{'--step' if opt.step else f'{file}: master stepSize'} "
+                         f"{mopt.step:g}: must be above 0 and at most the simulated time, "
+                         f"{mopt.stop_time - mopt.start_time:g} s")
+    steps = (mopt.stop_time - mopt.start_time) / mopt.step
+    if steps > MAX_STEPS:
+        raise UsageError(f"{'--step' if opt.step else f'{file}: master stepSize'} "
+                         f"{mopt.step:g}: {steps:.3g} communication steps for "
+                         f"{mopt.stop_time - mopt.start_time:g} s, more than {MAX_STEPS:.0e} "
+                         "(results.csv has a row for each)")
+    if mopt.algorithm not in ssp.ALGORITHMS:
+        raise UsageError(f"--algorithm {mopt.algorithm}: expected {' or '.join(ssp.ALGORITHMS)}")
     if opt.order and sorted(opt.order) != sorted(slaves):
         raise UsageError(f"--order must name every component once: {', '.join(slaves)}")
     return mopt
@@ -402,7 +438,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         origins: dict[tuple[str, str], str] = {}
         master, params = system.load(opt, origins)
         mopt = master.options
-        events += _fault_events(opt)
+        events += _fault_events(opt, mopt.stop_time)
         if opt.scenario_file:
             events += scen.load(opt.scenario_file)
         runner = scen.ScenarioRunner(events, master, structure.units)
@@ -419,6 +455,12 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         init_wall = time.perf_counter() - wall0
         for s in slaves.values():
             s.wall = 0.0  # from here on: time in the FMUs while stepping
+        if opt.keep_files:
+            try:
+                out_dir.mkdir(parents=True, exist_ok=True)
+            except OSError as err:  # bad input: nothing is made
+                raise UsageError(f"{'--out ' if opt.out_dir else ''}{out_dir}: cannot make the "
+                                 f"folder ({err.strerror or err})") from None
         obs: list[Observer] = [CsvWriter(out_dir / "results.csv"), recorder]
         if opt.progress:
             obs.append(Progress())
@@ -682,7 +724,8 @@ class _Run:
         wall0 = time.perf_counter()
         master = self.master
         try:  # what would fail before the first step of the run from the start
-            runner = scen.ScenarioRunner(_fault_events(opt), master, master.structure.units)
+            runner = scen.ScenarioRunner(_fault_events(opt, self.mopt.stop_time), master,
+                                         master.structure.units)
             fault = scheduled_fault(runner.events, self.params, self.slaves,
                                     self.mopt.start_time, origins)
             _check_run(self.mopt, fault, self.params, self.slaves, "")
@@ -749,11 +792,17 @@ def scheduled_fault(events: list[scen.Event], params: dict, slaves: dict[str, Sl
             "value_origin": angles[-1].origin if angles else origin("rudder_stuck_angle")}
 
 
-def _fault_events(opt: RunOptions) -> list[scen.Event]:
-    """The events of ``--fault``: the rudder sticking at ``fault_time`` (none for 'none')."""
-    if opt.fault == "rudder-stuck":
-        return scen.rudder_fault(opt.fault_time, opt.fault_value_deg)
-    return []
+def _fault_events(opt: RunOptions, stop_time: float) -> list[scen.Event]:
+    """The events of ``--fault``: the rudder sticking at ``fault_time`` (none for 'none', or
+    when neither its time nor its angle is given and the run ends before the default time)."""
+    if opt.fault != "rudder-stuck":
+        return []
+    angle = 0.0 if opt.fault_value_deg is None else opt.fault_value_deg
+    if opt.fault_time is None:
+        if opt.fault_value_deg is None and not DEFAULT_FAULT_TIME < stop_time:
+            return []
+        return scen.rudder_fault(DEFAULT_FAULT_TIME, angle)
+    return scen.rudder_fault(opt.fault_time, angle)
 
 
 def _check_run(mopt: MasterOptions, fault: dict | None, params: dict,
@@ -765,6 +814,11 @@ def _check_run(mopt: MasterOptions, fault: dict | None, params: dict,
         raise UsageError(f"{fault['value_origin']}: the rudder cannot stick at "
                          f"{fault['value']:g} deg, "
                          f"beyond its travel aircraft.rudder_limit = {math.degrees(limit):g} deg")
+    if fault and not fault["time_s"] < mopt.stop_time:
+        hint = ("; give an earlier --fault-time or --fault none"
+                if fault["origin"].startswith("--fault-time") else "")
+        raise UsageError(f"{fault['origin']}: the run ends at {mopt.stop_time:g} s, before "
+                         f"the fault at {fault['time_s']:g} s{hint}")
     period = _param(params, "controller", "period", slaves)
     if period is not None and mopt.step > period * (1.0 + 1e-9):
         raise UsageError(f"{step_origin}: longer than the controller's sample period, "

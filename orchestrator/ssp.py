@@ -18,6 +18,7 @@ import io
 import math
 import os
 import shutil
+import weakref
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -280,6 +281,9 @@ def parse_replacements(items: list[str] | tuple[str, ...] | None) -> dict[str, P
             raise SystemStructureError(f"--replace {text}: {fmu} is not an .fmu file")
         if not fmu.is_file():
             raise SystemStructureError(f"--replace {text}: {fmu}: no such file")
+        if name.strip() in out:
+            raise SystemStructureError(f"--replace {text}: {name.strip()} is replaced twice "
+                                       f"(also by {out[name.strip()]})")
         out[name.strip()] = fmu.resolve()
     return out
 
@@ -426,12 +430,41 @@ def _structure(root, label: str, files: _Files, replacements: dict[str, Path]) -
     if exp is not None:
         start_time = float(exp.get("startTime", 0.0))
         stop_time = float(exp.get("stopTime")) if exp.get("stopTime") else None
+        if stop_time is not None and not stop_time > start_time:
+            raise SystemStructureError(f"{label}:{exp.sourceline}: DefaultExperiment stopTime "
+                                       f"{stop_time:g} is not after startTime {start_time:g}")
         for a in exp.findall("ssd:Annotations/ssc:Annotation", NS):
             if a.get("type") == MASTER_ANNOTATION:
                 for child in a:
+                    _check_master(child, label, list(components))
                     master.update(child.attrib)
     return SystemStructure(root.get("name"), files.source, components, connections, units,
                            start_time, stop_time, master)
+
+
+ALGORITHMS = ("gauss-seidel", "jacobi")
+
+
+def _check_master(el, label: str, components: list[str]) -> None:
+    """The master annotation's stepSize, algorithm and order, as --step, --algorithm and
+    --order would be checked, naming the file and line."""
+    where = f"{label}:{el.sourceline}: master annotation"
+    step = el.get("stepSize")
+    if step is not None:
+        try:
+            ok = 0 < float(step) < math.inf
+        except ValueError:
+            ok = False
+        if not ok:
+            raise SystemStructureError(f"{where}: stepSize '{step}' is not a time above 0 s")
+    algorithm = el.get("algorithm")
+    if algorithm is not None and algorithm not in ALGORITHMS:
+        raise SystemStructureError(f"{where}: algorithm '{algorithm}' is not one of "
+                                   f"{', '.join(ALGORITHMS)}")
+    order = el.get("order")
+    if order is not None and sorted(order.split()) != sorted(components):
+        raise SystemStructureError(f"{where}: order '{order}' must name every component once: "
+                                   f"{' '.join(components)}")
 
 
 def _bindings(element, label: str, files: _Files, units: dict[str, Unit]) -> list[Parameter]:
@@ -591,11 +624,52 @@ def check(structure: SystemStructure, descriptions: dict) -> None:
     structure.units = units
 
 
+VENDOR_TOOL = "org.awes-cosim"  # the FMUs' VendorAnnotations (fmus/common/fmu_base.py)
+_ABOVE_ZERO: weakref.WeakSet = weakref.WeakSet()  # fmpy's variables whose min="0" is exclusive
+_CHOICES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # String variable -> values
+
+
+def note_vendor_annotations(md, xml: bytes) -> None:
+    """Read this project's VendorAnnotations of a model description (``xml``, as fmpy read it
+    into ``md``): the variables that must be above zero (FMI min is inclusive) and the values
+    a String may take."""
+    try:
+        root = etree.fromstring(xml)
+    except etree.XMLSyntaxError:
+        return  # fmpy read it: nothing of ours in it
+    above: set[str] = set()
+    choices: dict[str, tuple[str, ...]] = {}
+    for checks in root.iterfind(f"VendorAnnotations/Tool[@name='{VENDOR_TOOL}']/Checks"):
+        above.update(checks.get("aboveZero", "").split())
+        choices.update((c.get("variable"), tuple(c.get("values", "").split()))
+                       for c in checks.iterfind("OneOf"))
+    for v in md.modelVariables:
+        if v.name in above:
+            _ABOVE_ZERO.add(v)
+        if v.name in choices:
+            _CHOICES[v] = choices[v.name]
+
+
+def above_zero(v) -> bool:
+    """Whether the FMU says ``v`` must be above zero (its min="0" excludes 0)."""
+    return v in _ABOVE_ZERO
+
+
+def choices(v) -> tuple[str, ...]:
+    """The values the FMU says String ``v`` may take; () when it does not say."""
+    return _CHOICES.get(v, ())
+
+
 def out_of_range(v, value) -> str:
-    """Why a Real or Integer value violates its variable's min/max (model description), or ''."""
+    """Why a value violates its variable's min/max (model description; above 0 or one of a
+    String's values where the FMU's VendorAnnotations say so), or ''."""
+    if v is not None and choices(v) and isinstance(value, str):
+        return "" if value in choices(v) else f"'{value}' is not one of {', '.join(choices(v))}"
     if v is None or v.type not in ("Real", "Integer") or isinstance(value, bool | str):
         return ""
     unit = f" {v.unit}" if getattr(v, "unit", None) and v.unit != "1" else ""
+    if above_zero(v) and not float(value) > 0.0:
+        return f"{value:g}{unit}: {v.name} must be above 0"
     if v.min is not None and not float(value) >= float(v.min):
         return f"{value:g}{unit} is below the minimum of {v.name}, {float(v.min):g}{unit}"
     if v.max is not None and not float(value) <= float(v.max):

@@ -51,11 +51,29 @@ def test_help_lists_the_commands_and_run_options():
      "1.74533 rad is above the maximum of elevation, 1.5708 rad"),
     (["--wind", "-5"], "--wind -5.0: -5 m/s is below the minimum of mean_speed, 0 m/s"),
     (["--turbulence", "2"], "--turbulence 2.0: 2 is above the maximum of turbulence, 1"),
-    (["--step", "5"], "--step 5.0: must be above 0 and at most the simulated time, 0.1 s"),
+    (["--step", "5"], "--step 5: must be above 0 and at most the simulated time, 0.1 s"),
     (["--set", "aircraft.wind_x=5"], "--set aircraft.wind_x=5: aircraft.wind_x is connected "
      "(from wind.wind_x) and set by the master at every step"),
     (["--fault-value", "90"], "--fault-value 90: the rudder cannot stick at 90 deg, beyond its "
      "travel aircraft.rudder_limit = 25 deg"),
+    (["--set", "winch.tau=0"], "--set winch.tau=0: 0 s: tau must be above 0"),
+    (["--set", "controller.saturation_mode=bogus"],
+     "--set controller.saturation_mode=bogus: 'bogus' is not one of scaled, offset"),
+    (["--out", "/proc/awes-cosim-test"],
+     "--out /proc/awes-cosim-test: cannot make the folder (No such file or directory)"),
+    (["--fault", "none", "--fault-time", "40"],
+     "--fault-time 40: the run has no fault (--fault none)"),
+    (["--fault-time", "5"], "--fault-time 5: the run ends at 0.1 s, before the fault at 5 s; "
+     "give an earlier --fault-time or --fault none"),
+    (["--set", "wind.mean_speed=10", "--wind", "12"],
+     "--set wind.mean_speed=10: --wind 12.0 sets wind.mean_speed too; give one of them"),
+    (["--set", "winch.tau=1", "--set", "winch.tau=2"],
+     "--set winch.tau=2: --set winch.tau=1 sets winch.tau too; give one of them"),
+    (["--step", "1e-9"], "--step 1e-09: 1e+08 communication steps for 0.1 s, more than 1e+07"),
+    (["build/ssp/SystemStructure.ssp", "--variant", "no_aftc"],
+     "--variant no_aftc: a structure file is given too (build/ssp/SystemStructure.ssp)"),
+    (["--replace", "winch=build/fmus/winch.fmu", "--replace", "winch=build/fmus/tether.fmu"],
+     "--replace winch=build/fmus/tether.fmu: winch is replaced twice"),
     (["--fault-value", "nan"], "--fault-value nan: aircraft.rudder_stuck_angle: value nan is "
      "not finite"),
     (["--fault-time", "-3"], "--fault-time -3: time -3 s: must be at or after the start of the "
@@ -104,6 +122,11 @@ def test_bad_input_gets_one_clear_line_and_exit_code_2(built, tmp_path, args, me
      "--wind-min 0.0 --wind-max 14.0: need 0 < min <= max"),
     (["campaign", "--runs", "1", "--fault-value-max", "95"],
      "--fault-value-max 95.0: must be in [0, 90) deg"),
+    (["campaign", "--runs", "1", "--fault-value-max", "40"],
+     "--fault-value-max 40: the rudder cannot stick at -40 deg, beyond its travel "
+     "aircraft.rudder_limit = 25 deg"),
+    (["campaign", "--runs", "1", "--stop-time", "25"],
+     "--fault-after 30.0: must be in [0, --stop-time 25.0)"),
 ])
 def test_bad_counts_and_times_are_refused_before_any_work(built, tmp_path, args, message):
     """Zero or negative steps, runs and workers, a fault after the end, a missing system or
@@ -206,15 +229,16 @@ def test_a_failing_fmu_is_reported_in_one_line_and_summary(built, tmp_path):
     """An FMU error names the component, the FMI call and the FMU's own message (exit 1), and
     the run folder says status failed."""
     out = cli("run", "--stop-time", "1", "--out", str(tmp_path / "r"), "--set",
-              "aircraft.mass=0")
+              "aircraft.aero_data=missing.json")
     assert out.returncode == 1
     line = out.stderr.strip()
     assert "\n" not in line
     assert line.endswith("aircraft: enterInitializationMode failed at t = 0.000 s: "
-                         "mass = 0 kg: must be above 0"), line
+                         "aero_data = 'missing.json': no such file (an absolute path, or one of "
+                         "the FMU's data files: aero_default.json)"), line
     assert json.loads((tmp_path / "r" / "summary.json").read_text())["status"] == "failed"
     debug = cli("--debug", "run", "--stop-time", "1", "--out", str(tmp_path / "d"), "--set",
-                "aircraft.mass=0")
+                "aircraft.aero_data=missing.json")
     assert "Traceback" in debug.stderr
 
 

@@ -61,6 +61,28 @@ def test_parameter_ranges_are_in_the_model_description(built):
     assert float(bounded["controller.elevation"][1]) == pytest.approx(math.pi / 2)
 
 
+def test_what_fmi_cannot_say_of_a_range_is_in_the_vendor_annotations(built):
+    """A min="0" that excludes 0 and a String's choices are named in the model description's
+    VendorAnnotations (FMI 2.0 section 2.2.6): the master reads them, inspect shows them."""
+    from orchestrator import ssp
+    from orchestrator.inspect import _range
+    from orchestrator.master import read_description
+
+    md = read_description(built["fmu:controller"])
+    v = {x.name: x for x in md.modelVariables}
+    assert ssp.above_zero(v["period"]) and not ssp.above_zero(v["omega_min"])  # min 0 allowed
+    assert ssp.choices(v["saturation_mode"]) == ("scaled", "offset")
+    assert (_range(v["period"]), _range(v["omega_min"])) == ("> 0", ">= 0")
+    assert ssp.out_of_range(v["period"], 0.0) == "0 s: period must be above 0"
+    assert ssp.out_of_range(v["period"], 1e-3) == ""
+    assert ssp.out_of_range(v["saturation_mode"], "bogus") == "'bogus' is not one of scaled, offset"
+    assert ssp.out_of_range(v["saturation_mode"], "offset") == ""
+    winch = read_description(built["fmu:winch"])
+    assert [x.name for x in winch.modelVariables if ssp.above_zero(x)] == ["tau"]
+    plain = fmpy.read_model_description(str(built["fmu:winch"]))  # not read by the master
+    assert not any(ssp.above_zero(x) for x in plain.modelVariables)
+
+
 def test_an_fmu_rejects_an_out_of_range_parameter_in_any_tool(built, tmp_path):
     """Plain fmpy (not our master) setting aircraft.mass = 0: enterInitializationMode fails and
     the FMU's log names the variable. In a subprocess: pythonfmu 0.7 cannot free an instance

@@ -94,6 +94,16 @@ def _check(path: Path):
      r"SystemStructure\.ssd:\d+: schema violation: .*bogus"),
     (lambda t: t.replace('source="resources/winch.fmu"', 'source="resources/winch2.fmu"'),
      r"FMU 'resources/winch2\.fmu' not found"),
+    (lambda t: t.replace('algorithm="gauss-seidel"', 'algorithm="newton"'),
+     r"SystemStructure\.ssd:\d+: master annotation: algorithm 'newton' is not one of "
+     r"gauss-seidel, jacobi"),
+    (lambda t: t.replace('aircraft wind"', 'aircraft"'),
+     r"SystemStructure\.ssd:\d+: master annotation: order 'controller tether winch aircraft' "
+     r"must name every component once"),
+    (lambda t: t.replace('stepSize="0.01"', 'stepSize="-1"'),
+     r"SystemStructure\.ssd:\d+: master annotation: stepSize '-1' is not a time above 0 s"),
+    (lambda t: t.replace('startTime="0" stopTime="70"', 'startTime="80" stopTime="70"'),
+     r"SystemStructure\.ssd:\d+: DefaultExperiment stopTime 70 is not after startTime 80"),
 ])
 def test_the_checker_names_the_file_line_and_variable(tmp_path, built, edit, message):
     """Broken structures fail with one line naming where and what."""
@@ -309,3 +319,14 @@ def test_a_value_bound_to_a_connected_input_is_refused(tmp_path, built):
     with pytest.raises(ssp.SystemStructureError, match=r"winch\.ssv:\d+: winch\.speed_ref is a "
                        r"connected input \(from controller\.reel_speed_ref\)"):
         _check(path)
+
+
+def test_a_run_of_a_structure_ends_at_its_stop_time(tmp_path, built):
+    """A structure's DefaultExperiment stopTime is the run's end when --stop-time is not given;
+    the default fault (35 s, no angle given) falls after it, so the run has none."""
+    from orchestrator.simulation import simulate
+
+    path = _mutated(tmp_path, lambda t: t.replace('stopTime="70"', 'stopTime="0.5"'))
+    r = simulate(structure=str(path), keep_files=False, plots=False, progress=False)
+    assert r.summary["sim_time_s"] == pytest.approx(0.5) and r.results["time"][-1] == 0.5
+    assert r.summary["fault"] is None and r.summary["status"] == "completed"

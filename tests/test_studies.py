@@ -224,6 +224,7 @@ def test_an_unreachable_scheduler_is_one_line_and_exit_code_2(built, tmp_path, m
                         r"(Connection refused \(tried for 2 s\)|no answer within 2 s)",
                         errors[0]), errors[0]
     assert elapsed < 15.0
+    assert not (tmp_path / "c").exists()  # the cluster is reached before --out is written
 
 
 def test_a_failed_task_is_a_row_and_is_recomputed_on_resume(tmp_path):
@@ -290,6 +291,55 @@ def test_a_fault_run_that_ended_before_its_first_step_is_the_rows_status(monkeyp
     monkeypatch.setattr(campaign, "run_one", run_one)
     row = campaign.pair_task(b"", 0, draw(1, 0, 8.0, 14.0), 45.0, 35.0, False)
     assert row["status"] == "fault run interrupted: None"
+
+
+def test_a_row_of_a_system_without_aftc_replays_with_aftc_on(monkeypatch, built):
+    """On a system whose controller has AFTC off (no_aftc.ssp) the row's fault run has it on;
+    the row's replay command says so, and that command's --set turns it on."""
+    import shlex
+
+    from orchestrator import campaign
+    from orchestrator.cli import build_parser
+    from orchestrator.simulation import simulate
+
+    ref = {"time": np.linspace(0.0, 45.0, 4501)}
+    ref["controller.pos_L"], ref["controller.pos_M"] = np.cos(ref["time"]), np.sin(ref["time"])
+    ref.update({c: np.zeros(4501) for c in ("aircraft.x", "aircraft.y", "aircraft.z")})
+    options = []
+
+    def run_one(archive, opts, columns, branches=None):
+        options.append(opts)
+        return {"summary": {"status": "completed", "error": None, "loop_period_s": 6.3,
+                            "false_alarm": False, "aftc_enabled": opts.get("aftc", False),
+                            "fault_detected_time_s": 40.5, "detection_delay_s": 0.5,
+                            "min_altitude_after_fault_m": 50.0}, "columns": ref,
+                "branches": []}
+
+    monkeypatch.setattr(campaign, "run_one", run_one)
+    row = campaign.pair_task(b"", 0, draw(1, 0, 8.0, 14.0), 45.0, 35.0, False)
+    assert [o.get("aftc") for o in options] == [None, True] and row["aftc_forced"]
+    _, fault = campaign.replay_commands(row, 45.0, "out", "no_aftc.ssp")
+    args = build_parser().parse_args(shlex.split(fault)[1:])
+    assert args.overrides == ["controller.aftc_enabled=true"]
+    r = simulate(structure=str(built["ssp:no_aftc"]), overrides=args.overrides,
+                 fault="none", stop_time=0.05, keep_files=False, plots=False, progress=False)
+    assert r.summary["aftc_enabled"] is True
+    row["aftc_forced"] = False  # a system with AFTC on: the command does not set it
+    assert "aftc_enabled" not in campaign.replay_commands(row, 45.0, "out")[1]
+
+
+def test_local_workers_leave_ctrl_c_to_the_study():
+    """A Ctrl-C reaches the whole process group: the LocalCluster's workers ignore SIGINT (the
+    study stops them), and this process's own handler is put back."""
+    import signal
+
+    from orchestrator.parallel import dask_client
+
+    before = signal.getsignal(signal.SIGINT)
+    with dask_client(workers=1) as client:
+        assert signal.getsignal(signal.SIGINT) is before
+        ignored = client.run(lambda: signal.getsignal(signal.SIGINT) == signal.SIG_IGN)
+    assert list(ignored.values()) == [True]
 
 
 def test_a_worker_sends_no_columns_for_a_branch_that_never_stepped(built):

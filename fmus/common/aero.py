@@ -75,7 +75,7 @@ class AeroData:
         try:
             data = json.loads(path.read_text())
         except FileNotFoundError:
-            bundled = ", ".join(sorted(p.name for p in path.parent.glob("*.json")))
+            bundled = ", ".join(sorted(p.name for p in (base or DATA_DIR).glob("*.json")))
             where = "" if Path(name).is_absolute() else \
                 f" (an absolute path, or one of the FMU's data files: {bundled})"
             raise AeroDataError(f"aero_data = '{name}': no such file{where}") from None

@@ -36,6 +36,8 @@ from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 
+VENDOR_TOOL = "org.awes-cosim"  # VendorAnnotations/Tool of the model descriptions
+
 # SI base-unit exponents of the units this project uses (FMI 2.0 section 2.2.2)
 UNITS: dict[str, dict[str, float]] = {
     "m": {"m": 1}, "m2": {"m": 2}, "m/s": {"m": 1, "s": -1}, "m/s2": {"m": 1, "s": -2},
@@ -77,6 +79,7 @@ class AwesSlave(Fmi2Slave):
         self._real_names: dict[int, str] = {}  # value reference -> attribute, for fast gets
         self._real_inputs: dict[int, str] = {}  # settable Real variables
         self._bounds: dict[str, tuple[float | None, float | None, bool]] = {}
+        self._choices: dict[str, tuple[str, ...]] = {}
         module = sys.modules.get(type(self).__module__)
         if module is not None:
             _KEPT_DICTS.append(vars(module))
@@ -118,14 +121,21 @@ class AwesSlave(Fmi2Slave):
 
     def declare(self, name: str, causality: str, start, unit: str = "1", description: str = "",
                 tunable: bool = False, minimum: float | None = None,
-                maximum: float | None = None, positive: bool = False) -> None:
+                maximum: float | None = None, positive: bool = False,
+                choices: tuple[str, ...] | None = None) -> None:
         """Register attribute ``name`` as an FMI variable; its type follows ``start``.
 
         ``minimum``/``maximum`` bound the value (inclusive); ``positive`` asks for a value above
-        zero (written as min="0": FMI bounds are inclusive, the instance rejects zero itself).
+        zero (written as min="0", as FMI bounds are inclusive, and named in the model
+        description's VendorAnnotations; the instance rejects zero itself); ``choices``, the
+        values a String may take (named there too).
         """
         if unit not in UNITS:
             raise ValueError(f"unit {unit!r} of {name} is not in fmu_base.UNITS")
+        if choices is not None:
+            if start not in choices:
+                raise ValueError(f"start value of {name} = {start!r}: not one of {choices}")
+            self._choices[name] = tuple(choices)
         if positive:
             minimum = 0.0 if minimum is None else max(minimum, 0.0)
         if minimum is not None or maximum is not None:
@@ -194,6 +204,10 @@ class AwesSlave(Fmi2Slave):
                                strict)
             if out:
                 raise ValueError(out)
+        for name, choices in self._choices.items():
+            if getattr(self, name) not in choices:
+                raise ValueError(f"{name} = {getattr(self, name)!r}: must be one of "
+                                 f"{', '.join(choices)}")
 
     def setup(self) -> None:
         """Build the physics objects from the current parameter values."""
@@ -271,6 +285,14 @@ class AwesSlave(Fmi2Slave):
             SubElement(unit, "BaseUnit", {k: str(int(v)) for k, v in UNITS[u].items()})
         position = list(root).index(root.find("CoSimulation")) + 1
         root.insert(position, units)
+        above = sorted(n for n, (_, _, strict) in self._bounds.items() if strict)
+        if above or self._choices:  # what FMI cannot say, for masters to check before a run:
+            vendor = Element("VendorAnnotations")  # which min="0" exclude 0 (FMI bounds are
+            tool = SubElement(vendor, "Tool", name=VENDOR_TOOL)  # inclusive), String choices
+            checks = SubElement(tool, "Checks", aboveZero=" ".join(above))
+            for name, choices in sorted(self._choices.items()):
+                SubElement(checks, "OneOf", variable=name, values=" ".join(choices))
+            root.insert(list(root).index(variables), vendor)
 
         structure = root.find("ModelStructure")
         for child in list(structure):

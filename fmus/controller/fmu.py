@@ -43,7 +43,7 @@ class Controller(AwesSlave):
         par("omega_max", "parameter", d.omega_max, "rad/s", "Omega_M,max (Table 2)", positive=True)
         par("aftc_enabled", "parameter", d.aftc_enabled,
             description="Recovery on; fault detection runs either way")
-        par("saturation_mode", "parameter", d.saturation_mode,
+        par("saturation_mode", "parameter", d.saturation_mode, choices=MODES,
             description=f"Rotor saturation rule: one of {', '.join(MODES)} (allocation.py)")
         par("literal_allocation", "parameter", False,
             description="Eq (15) as printed (swapped lever arms, unsigned c_i)")
@@ -115,9 +115,6 @@ class Controller(AwesSlave):
         if not self.omega_min < self.omega_max:
             raise ValueError(f"omega_min = {self.omega_min:g} rad/s: must be below omega_max = "
                              f"{self.omega_max:g} rad/s")
-        if self.saturation_mode not in MODES:
-            raise ValueError(f"controller saturation_mode must be one of {MODES}, "
-                             f"got {self.saturation_mode!r}")
         params = ControllerParams(
             force_ref=self.force_ref, k_winch=self.k_winch, k_c=self.k_c, k_v=self.k_v,
             k_r=self.k_r, elevator_trim=self.elevator_trim, rudder_limit=self.rudder_limit,
