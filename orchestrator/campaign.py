@@ -138,7 +138,7 @@ def pair_task(archive: bytes, run: int, choice: dict, stop_time: float, fault_af
         row[f"{prefix}min_altitude_m"] = s["min_altitude_after_fault_m"]
         row[f"{prefix}ground_contact_time_s"] = s.get("ground_contact_time_s")
         if aftc:
-            row["detected"] = s["fault_detected_time_s"] is not None
+            row["detected"] = s["detection_delay_s"] is not None  # at or after the fault
             row["detection_delay_s"] = s["detection_delay_s"]
             row["status"] = s["status"]
     return row

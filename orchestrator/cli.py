@@ -126,14 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _run(args) -> int:
-    from .simulation import RunOptions, UsageError, simulate
+    from .simulation import RunOptions, simulate
 
     defaults = RunOptions()
-    if args.fault == "none":
-        given = [f"--fault-{k} {v:g}" for k, v in (("time", args.fault_time),
-                                                    ("value", args.fault_value)) if v is not None]
-        if given:
-            raise UsageError(f"{' '.join(given)}: the run has no fault (--fault none)")
     opt = RunOptions(
         structure=args.structure, variant=args.variant or defaults.variant,
         stop_time=args.stop_time,
@@ -177,7 +172,8 @@ def report(s: dict, out_dir: Path) -> str:
         det = s.get("fault_detected_time_s")
         armed = s.get("detector_armed_s")
         lines.append(f"fault: rudder stuck at {fault['value']:g} deg at {fault['time_s']:g} s; "
-                     + (f"detected at {det:.2f} s ({s['detection_delay_s']:.2f} s later)"
+                     + (f"false alarm at {det:.2f} s, before the fault" if s.get("false_alarm")
+                        else f"detected at {det:.2f} s ({s['detection_delay_s']:.2f} s later)"
                         if det is not None else "not detected")
                      + (f" (the detector is armed from {armed:g} s)"
                         if armed is not None and fault["time_s"] < armed else "")

@@ -141,7 +141,7 @@ def _row(point: str, label: str, aftc: bool, tf: float, run: dict, ref: dict,
     if s["status"] == "failed" or not cols:
         return {**row, "error": s.get("error")}
     avg, mx = distance_to_reference(cols, ref, tf, period)
-    row.update(detected=s["fault_detected_time_s"] is not None,
+    row.update(detected=s["detection_delay_s"] is not None,  # at or after the fault
                detection_delay_s=s["detection_delay_s"], false_alarm=s["false_alarm"],
                avg_distance_m=avg, max_distance_m=mx,
                min_altitude_m=s["min_altitude_after_fault_m"],

@@ -54,9 +54,11 @@ class Event:
         return f"{self.component}.{self.variable}"
 
 
-def rudder_fault(time: float, angle_deg: float) -> list[Event]:
-    """The paper's fault: the rudder sticks at ``angle_deg`` from ``time`` on."""
-    return [Event(time, "aircraft", "rudder_stuck", "set", True, None, f"--fault-time {time:g}"),
+def rudder_fault(time: float, angle_deg: float, time_origin: str | None = None) -> list[Event]:
+    """The paper's fault: the rudder sticks at ``angle_deg`` from ``time`` on (``time_origin``:
+    where the time came from, if not from --fault-time)."""
+    return [Event(time, "aircraft", "rudder_stuck", "set", True, None,
+                  time_origin or f"--fault-time {time:g}"),
             Event(time, "aircraft", "rudder_stuck_angle", "set", math.radians(angle_deg), None,
                   f"--fault-value {angle_deg:g}")]
 
@@ -71,11 +73,12 @@ def load(path: str | Path) -> list[Event]:
     try:
         data = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as err:
-        raise ScenarioError(f"{path}: not valid {path.suffix.lstrip('.').upper() or 'TOML'}: "
-                            f"{err}") from None
-    raw = data.get("event", data.get("events"))
+        kind = "JSON" if path.suffix.lower() == ".json" else "TOML"
+        raise ScenarioError(f"{path}: not valid {kind}: {err}") from None
+    raw = data.get("event", data.get("events")) if isinstance(data, dict) else None
     if not isinstance(raw, list):
-        raise ScenarioError(f"{path}: expected a list of [[event]] tables")
+        raise ScenarioError(f"{path}: expected [[event]] tables (TOML) or "
+                            '{"events": [...]} (JSON)')
     events = []
     for i, e in enumerate(raw, start=1):
         where = f"{path}: event {i}"
@@ -136,16 +139,22 @@ class ScenarioRunner:
             e.action = "set"  # an unconnected input keeps what it is set to
         if e.action == "release":
             return
+        if e.unit is not None and v.type != "Real":
+            raise ScenarioError(f"{where}: a unit ('{e.unit}') on a {v.type} value")
         try:
+            if isinstance(e.value, bool) and v.type != "Boolean":
+                raise TypeError
             if v.type == "Real":
                 value = float(e.value)
                 if not math.isfinite(value):
                     raise ScenarioError(f"{where}: value {e.value!r} is not finite")
                 e.value = ssp.convert(value, e.unit, v.unit, units, where)
             elif v.type == "Integer":
+                if isinstance(e.value, float) and not e.value.is_integer():
+                    raise TypeError
                 e.value = int(e.value)
             elif v.type == "Boolean":
-                if not isinstance(e.value, bool | int):
+                if not isinstance(e.value, bool) and e.value not in (0, 1):
                     raise TypeError
                 e.value = bool(e.value)
             else:

@@ -11,11 +11,13 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import numbers
+import os
 import shutil
 import signal
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -118,6 +120,47 @@ class RunOptions:
     stop_on_ground: bool = True
     keep_files: bool = True  # False: results stream to a temporary folder, removed at the end
     debug: bool = False
+
+    def __post_init__(self) -> None:
+        """UsageError naming the field for a value of the wrong kind (``aftc="no"``, a
+        ``seed`` of 1.7, ``overrides`` as one string), an unknown fault, or a fault time or
+        angle given with ``fault="none"``."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if value is None and f.default is None:
+                continue
+            kind = _KINDS[f.name]
+            if not _IS[kind](value):
+                raise UsageError(f"RunOptions.{f.name} = {value!r}: expected {kind}"
+                                 f"{' or None' if f.default is None else ''}")
+        if self.fault not in FAULTS:
+            raise UsageError(f"--fault {self.fault}: expected {' or '.join(FAULTS)}")
+        if self.fault == "none":
+            given = [f"--fault-{k} {v:g}" for k, v in (("time", self.fault_time),
+                                                        ("value", self.fault_value_deg))
+                     if v is not None]
+            if given:
+                raise UsageError(f"{' '.join(given)}: the run has no fault (--fault none)")
+
+
+FAULTS = ("rudder-stuck", "none")
+_IS: dict[str, Callable[[object], bool]] = {
+    "a number": lambda v: isinstance(v, numbers.Real) and not isinstance(v, bool | np.bool_),
+    "an integer": lambda v: isinstance(v, numbers.Integral) and not isinstance(v, bool | np.bool_),
+    "True or False": lambda v: isinstance(v, bool | np.bool_),
+    "a string": lambda v: isinstance(v, str),
+    "a path": lambda v: isinstance(v, str | os.PathLike),
+    "a list of strings": lambda v: isinstance(v, list | tuple) and all(
+        isinstance(x, str) for x in v),
+}
+_KINDS = {"structure": "a path", "variant": "a string", "stop_time": "a number",
+          "step": "a number", "algorithm": "a string", "order": "a list of strings",
+          "wind": "a number", "turbulence": "a number", "seed": "an integer", "fault": "a string",
+          "fault_time": "a number", "fault_value_deg": "a number", "aftc": "True or False",
+          "overrides": "a list of strings", "replace": "a list of strings",
+          "scenario_file": "a path", "out_dir": "a path", "plots": "True or False",
+          "progress": "True or False", "reference": "a path", "stop_on_ground": "True or False",
+          "keep_files": "True or False", "debug": "True or False"}
 
 
 @dataclass
@@ -272,11 +315,10 @@ def check_options(structure: ssp.SystemStructure, options: list[RunOptions]) -> 
     for opt in options:
         params = assemble_parameters(structure, variables, opt)
         mopt = master_options(opt, structure, described)
-        fault = scheduled_fault(sorted(_fault_events(opt, mopt.stop_time),
-                                       key=lambda e: e.time), params,
-                                described, mopt.start_time)
-        _check_run(mopt, fault, params, described, f"--step {mopt.step:g}" if opt.step else
-                   f"{structure.source}: communication step {mopt.step:g} s")
+        events = sorted(_fault_events(opt, mopt.stop_time), key=lambda e: e.time)
+        fault = scheduled_fault(events, params, described, mopt.start_time)
+        _check_run(mopt, fault, params, described, _step_origin(opt, structure.source, mopt),
+                   events)
 
 
 @dataclass
@@ -307,13 +349,20 @@ def _default_out() -> Path:
     return path
 
 
+def _step_origin(opt: RunOptions, source: Path, mopt: MasterOptions) -> str:
+    """Where the communication step came from: the option, or the structure's master."""
+    if opt.step is not None:
+        return f"--step {mopt.step:g}"
+    return f"{source}: communication step {mopt.step:g} s"
+
+
 def master_options(opt: RunOptions, structure: ssp.SystemStructure,
                    slaves: dict[str, Slave]) -> MasterOptions:
     """The master's step, times, algorithm and order: the options', else the structure's
     (its DefaultExperiment and master annotation), else the defaults; UsageError if bad."""
     m = structure.master
     mopt = MasterOptions(
-        step=opt.step or float(m.get("stepSize", 0.01)),
+        step=opt.step if opt.step is not None else float(m.get("stepSize", 0.01)),
         start_time=structure.start_time,
         stop_time=opt.stop_time if opt.stop_time is not None else (
             structure.stop_time or 70.0),
@@ -325,13 +374,11 @@ def master_options(opt: RunOptions, structure: ssp.SystemStructure,
                          f"{mopt.stop_time:g}: must be a finite time after the start time, "
                          f"{mopt.start_time:g} s ({file})")
     if not 0 < mopt.step <= mopt.stop_time - mopt.start_time:
-        raise UsageError(f"{'--step' if opt.step else f'{file}: master stepSize'} "
-                         f"{mopt.step:g}: must be above 0 and at most the simulated time, "
-                         f"{mopt.stop_time - mopt.start_time:g} s")
+        raise UsageError(f"{_step_origin(opt, file, mopt)}: must be above 0 and at most the "
+                         f"simulated time, {mopt.stop_time - mopt.start_time:g} s")
     steps = (mopt.stop_time - mopt.start_time) / mopt.step
     if steps > MAX_STEPS:
-        raise UsageError(f"{'--step' if opt.step else f'{file}: master stepSize'} "
-                         f"{mopt.step:g}: {steps:.3g} communication steps for "
+        raise UsageError(f"{_step_origin(opt, file, mopt)}: {steps:.3g} communication steps for "
                          f"{mopt.stop_time - mopt.start_time:g} s, more than {MAX_STEPS:.0e} "
                          "(results.csv has a row for each)")
     if mopt.algorithm not in ssp.ALGORITHMS:
@@ -409,8 +456,6 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
     opt = options or RunOptions()
     if kwargs:
         opt = RunOptions(**{**asdict(opt), **kwargs})
-    if opt.fault not in ("rudder-stuck", "none"):
-        raise UsageError(f"--fault {opt.fault}: expected rudder-stuck or none")
     if branches is not None:
         _check_trunk(opt)
     if opt.keep_files and opt.out_dir and Path(opt.out_dir).exists() and \
@@ -447,8 +492,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
             raise UsageError("branches continue a fault-free run: the run itself has a fault "
                              f"({fault['origin']})")
         _check_run(mopt, fault, params, slaves,
-                   f"--step {mopt.step:g}" if opt.step else
-                   f"{path}: communication step {mopt.step:g} s")
+                   _step_origin(opt, path, mopt), runner.events)
         reference = load_reference(Path(opt.reference), fault, mopt) if opt.reference else None
         master.initialize(params)
         stop.check()
@@ -484,6 +528,9 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
                 planned = branches.plan(trunk)
             except KeyboardInterrupt:  # a second signal: the run is interrupted, no branch
                 trunk, status = None, "interrupted"
+            if trunk is not None and not isinstance(planned, list | tuple):
+                raise UsageError(f"a Branches plan returns a list of RunOptions, not "
+                                 f"{type(planned).__name__} {planned!r:.60}")
             for b_opt in planned if trunk is not None else ():
                 _check_branch(opt, b_opt)
             for b_opt in planned if trunk is not None and saves is not None else ():
@@ -615,7 +662,10 @@ def _check_trunk(opt: RunOptions) -> None:
 
 
 def _check_branch(trunk: RunOptions, branch: RunOptions) -> None:
-    """UsageError unless ``branch`` differs from ``trunk`` only in the fault."""
+    """UsageError unless ``branch`` (RunOptions) differs from ``trunk`` only in the fault."""
+    if not isinstance(branch, RunOptions):
+        raise UsageError(f"a Branches plan returns a list of RunOptions, not one holding "
+                         f"{type(branch).__name__} {branch!r:.60}")
     own = {k: v for k, v in asdict(trunk).items() if k not in _BRANCH_FIELDS}
     theirs = {k: v for k, v in asdict(branch).items() if k not in _BRANCH_FIELDS}
     differ = sorted(k for k in own if own[k] != theirs[k])
@@ -681,6 +731,11 @@ class _Run:
         sim_time = (float(res["time"][-1]) if len(res) else self.mopt.start_time) \
             - self.mopt.start_time
         opt, params, slaves = self.opt, self.params, self.slaves
+        acted = next((t for t, e in runner.applied if fault and e.origin == fault["origin"]
+                      and e.target == "aircraft.rudder_stuck"), None)
+        if acted is not None and not math.isclose(acted, fault["time_s"], abs_tol=1e-9):
+            # an event off the communication grid acts at the nearest point: the fault's time
+            fault = {**fault, "time_s": acted, "scheduled_time_s": fault["time_s"]}
         summary = {
             "status": status,
             "error": error,
@@ -728,7 +783,7 @@ class _Run:
                                          master.structure.units)
             fault = scheduled_fault(runner.events, self.params, self.slaves,
                                     self.mopt.start_time, origins)
-            _check_run(self.mopt, fault, self.params, self.slaves, "")
+            _check_run(self.mopt, fault, self.params, self.slaves, "", runner.events)
             k = saves.before(fault["time_s"] if fault else math.inf)
             master.restore_state(saves.states[k])
         except (UsageError, scen.ScenarioError, SimulationError) as err:
@@ -801,22 +856,27 @@ def _fault_events(opt: RunOptions, stop_time: float) -> list[scen.Event]:
     if opt.fault_time is None:
         if opt.fault_value_deg is None and not DEFAULT_FAULT_TIME < stop_time:
             return []
-        return scen.rudder_fault(DEFAULT_FAULT_TIME, angle)
+        return scen.rudder_fault(DEFAULT_FAULT_TIME, angle,
+                                 f"the default --fault-time {DEFAULT_FAULT_TIME:g}")
     return scen.rudder_fault(opt.fault_time, angle)
 
 
 def _check_run(mopt: MasterOptions, fault: dict | None, params: dict,
-               slaves: dict[str, Slave], step_origin: str) -> None:
-    """What would only fail once the FMUs run: a stuck angle beyond the rudder's travel, a
-    communication step longer than the controller's sample period."""
+               slaves: dict[str, Slave], step_origin: str, events: list[scen.Event]) -> None:
+    """What would only fail once the FMUs run: a stuck angle beyond the rudder's travel (the
+    fault's, or one an event sets later), a fault after the end, a communication step longer
+    than the controller's sample period."""
     limit = _param(params, "aircraft", "rudder_limit", slaves)
-    if fault and limit is not None and abs(fault["value"]) > math.degrees(limit) + 1e-9:
-        raise UsageError(f"{fault['value_origin']}: the rudder cannot stick at "
-                         f"{fault['value']:g} deg, "
-                         f"beyond its travel aircraft.rudder_limit = {math.degrees(limit):g} deg")
+    angles = [(fault["value"], fault["value_origin"])] if fault else []
+    angles += [(math.degrees(e.value), e.origin) for e in events
+               if e.target == "aircraft.rudder_stuck_angle" and e.action != "release"]
+    for angle, origin in angles if limit is not None else ():
+        if abs(angle) > math.degrees(limit) + 1e-9:
+            raise UsageError(f"{origin}: the rudder cannot stick at {angle:g} deg, beyond its "
+                             f"travel aircraft.rudder_limit = {math.degrees(limit):g} deg")
     if fault and not fault["time_s"] < mopt.stop_time:
         hint = ("; give an earlier --fault-time or --fault none"
-                if fault["origin"].startswith("--fault-time") else "")
+                if "--fault-time" in fault["origin"] else "")
         raise UsageError(f"{fault['origin']}: the run ends at {mopt.stop_time:g} s, before "
                          f"the fault at {fault['time_s']:g} s{hint}")
     period = _param(params, "controller", "period", slaves)

@@ -57,10 +57,10 @@ def summarize(res: np.ndarray, *, radius: float, h_min: float, force_ref: float,
     fault_time = fault["time_s"] if fault else None
     detected = detection_time(res)
     out["fault_detected_time_s"] = detected
-    out["detection_delay_s"] = (None if detected is None or fault_time is None
-                                else detected - fault_time)
     out["false_alarm"] = bool(detected is not None and (fault_time is None
                                                         or detected < fault_time))
+    out["detection_delay_s"] = (None if detected is None or out["false_alarm"]
+                                else detected - fault_time)  # a flag before the fault: none
     i1 = first_loop_end(res)
     end = n if fault_time is None else int(np.searchsorted(t, fault_time, side="left"))
     ph = loop_phase(res)

@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -199,10 +200,19 @@ def test_a_reference_that_does_not_cover_the_window_is_refused_before_the_run(bu
      "controller.force_ref: -5 N is below the minimum of force_ref, 0 N"),
     ('variable = "aircraft.rudder_stuck_angle"\nvalue = 3.0\nunit = "kg"\n',
      "aircraft.rudder_stuck_angle: unit 'kg' cannot be converted to 'rad'"),
+    ('variable = "aircraft.rudder_stuck_angle"\nvalue = 60\nunit = "deg"\n',  # after no fault
+     "the rudder cannot stick at 60 deg, beyond its travel aircraft.rudder_limit = 25 deg"),
+    ('variable = "aircraft.rudder_stuck"\nvalue = 5\n',
+     "aircraft.rudder_stuck: value 5 is not a Boolean"),
+    ('variable = "aircraft.rudder_stuck"\nvalue = true\nunit = "deg"\n',
+     "aircraft.rudder_stuck: a unit ('deg') on a Boolean value"),
+    ('variable = "controller.force_ref"\nvalue = true\n',
+     "controller.force_ref: value True is not a Real"),
 ])
 def test_a_bad_scenario_event_is_refused_before_the_run(built, tmp_path, event, message):
-    """An event at 1 s setting the force set point to -5 N, or a stuck angle in kg: refused
-    before the run, naming the file, the event and the bound or the unit."""
+    """An event at 1 s setting the force set point to -5 N, a stuck angle in kg or beyond the
+    rudder's travel, a Boolean that is 5 or has a unit, a Real that is true: refused before the
+    run, naming the file, the event and the bound, the unit or the type."""
     scenario = tmp_path / "s.toml"
     scenario.write_text(f"[[event]]\ntime = 1.0\n{event}")
     out = cli("run", "--stop-time", "2", "--out", str(tmp_path / "r"), "--scenario",
@@ -210,6 +220,83 @@ def test_a_bad_scenario_event_is_refused_before_the_run(built, tmp_path, event, 
     assert out.returncode == 2, out.stderr
     line = out.stderr.strip()
     assert line == f"awes-cosim: error: {scenario}: event 1: {message}", line
+
+
+def test_a_scenario_that_is_not_a_table_of_events_is_named(built, tmp_path):
+    """A JSON scenario whose top level is a list: one line, exit code 2, nothing written."""
+    scenario = tmp_path / "s.json"
+    scenario.write_text('[{"time": 1, "variable": "wind.mean_speed", "value": 9}]')
+    out = cli("run", "--stop-time", "2", "--out", str(tmp_path / "r"), "--scenario",
+              str(scenario))
+    assert out.returncode == 2 and out.stderr.strip() == (
+        f"awes-cosim: error: {scenario}: expected [[event]] tables (TOML) or "
+        '{"events": [...]} (JSON)'), out.stderr
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_fault_event_off_the_step_grid_acts_and_is_timed_at_a_communication_point(
+        built, tmp_path):
+    """A scenario's rudder fault at 1.005 s acts at the communication point 1.00 s: the
+    summary's fault time (from which the detection delay counts) is that point's, and says
+    when the event was scheduled."""
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('[[event]]\ntime = 1.005\nvariable = "aircraft.rudder_stuck"\n'
+                        "value = true\n")
+    r = simulate(fault="none", scenario_file=str(scenario), stop_time=1.5, keep_files=False,
+                 plots=False, progress=False)
+    assert r.summary["fault"]["time_s"] == 1.0
+    assert r.summary["fault"]["scheduled_time_s"] == 1.005
+    assert [e["time_s"] for e in r.summary["scenario"]] == [1.0]
+
+
+@pytest.mark.parametrize("options, message", [
+    ({"aftc": "no"}, "RunOptions.aftc = 'no': expected True or False or None"),
+    ({"seed": 1.7}, "RunOptions.seed = 1.7: expected an integer or None"),
+    ({"wind": "12"}, "RunOptions.wind = '12': expected a number or None"),
+    ({"overrides": "wind.seed=3"}, "RunOptions.overrides = 'wind.seed=3': expected a list of "
+     "strings"),
+    ({"fault": "aileron-stuck"}, "--fault aileron-stuck: expected rudder-stuck or none"),
+    ({"fault": "none", "fault_time": 3.0}, "--fault-time 3: the run has no fault (--fault none)"),
+    ({"step": 0.0}, "--step 0: must be above 0 and at most the simulated time"),
+])
+def test_the_python_api_refuses_options_of_the_wrong_kind(options, message):
+    """simulate() and RunOptions name the field and the value; nothing is coerced (bool('no')
+    would be True) and a zero step is not taken for 'the structure's'."""
+    from orchestrator.simulation import UsageError
+
+    with pytest.raises(UsageError, match=re.escape(message)):
+        simulate(**options, stop_time=1.0, keep_files=False, plots=False, progress=False)
+
+
+def test_a_branches_plan_must_return_a_list_of_run_options(built):
+    """A plan returning one RunOptions or a dict is one line saying what it must return."""
+    from dataclasses import replace
+
+    from orchestrator.simulation import Branches, UsageError
+
+    kw = {"fault": "none", "stop_time": 0.5, "keep_files": False, "plots": False,
+          "progress": False}
+    for plan, returned in ((lambda r: replace(r.options, fault="rudder-stuck",
+                                              fault_time=0.2), "RunOptions"),
+                           (lambda r: [{"fault_time": 0.2}], "dict")):
+        with pytest.raises(UsageError, match=rf"a Branches plan returns a list of RunOptions, "
+                                             rf"not (one holding )?{returned}"):
+            simulate(**kw, branches=Branches(plan))
+
+
+def test_a_flag_before_the_fault_is_a_false_alarm_not_a_detection(built):
+    """A detector armed at 0.5 s with a threshold far below the residual's noise flags at
+    once, before the rudder sticks at 2 s: a false alarm, no detection delay (not a negative
+    one), and the report says so."""
+    from orchestrator.cli import report
+
+    r = simulate(overrides=["controller.arm_time=0.5", "controller.residual_threshold=0.001"],
+                 fault_time=2.0, stop_time=3.0, keep_files=False, plots=False, progress=False)
+    s = r.summary
+    assert s["false_alarm"] is True and s["fault_detected_time_s"] < 2.0
+    assert s["detection_delay_s"] is None
+    assert f"false alarm at {s['fault_detected_time_s']:.2f} s, before the fault" in report(
+        s, Path("."))
 
 
 def test_a_file_that_is_not_an_fmu_is_named(built, tmp_path):
@@ -387,7 +474,7 @@ def test_a_rudder_stuck_from_the_start_is_the_runs_fault(built, tmp_path, fault)
     """--set aircraft.rudder_stuck=true (the input's value from the start), with --fault none or
     beside the default fault at 0.3 s: the summary's fault is at the start time, at the stuck
     angle's start value, and names the option."""
-    r = simulate(stop_time=0.5, fault=fault, fault_time=0.3,
+    r = simulate(stop_time=0.5, fault=fault, fault_time=0.3 if fault != "none" else None,
                  overrides=["aircraft.rudder_stuck=true"], plots=False, progress=False,
                  out_dir=str(tmp_path / "r"))
     assert r.summary["fault"]["time_s"] == 0.0 and r.summary["fault"]["value"] == 0.0

@@ -180,7 +180,8 @@ def test_branches_refuse_what_would_not_equal_a_run_from_the_start(built):
     with pytest.raises(UsageError, match="may change only fault, fault_time, fault_value_deg, "
                                          "not seed, wind"):
         simulate(fault="none", branches=Branches(
-            lambda run: [replace(run.options, wind=9.0, seed=4, fault_time=1.0)]), **kw)
+            lambda run: [replace(run.options, wind=9.0, seed=4, fault="rudder-stuck",
+                                 fault_time=1.0)]), **kw)
     trunk = simulate(fault="none", branches=same, **kw)  # the same run again: the same record
     assert np.array_equal(trunk.branches[0].results, trunk.results)
 
