@@ -292,21 +292,25 @@ def classify(err: Exception) -> tuple[int, str]:
     return EXIT_FAILED, f"{type(err).__name__}: {text} (run with --debug for the traceback)"
 
 
-def entry() -> None:
-    """The ``awes-cosim`` command: :func:`main`, then exit without the interpreter's final
-    teardown. pythonfmu's native library corrupts the heap at process exit now and then (seen
-    twice in about 45 runs here: "corrupted double-linked list", exit code 134, after every
-    result was written; pythonfmu issue #228 reports the same), so once the work is done and
-    the exit handlers (temporary folders, logging) have run, the process ends at once."""
+def exit_now(code: int) -> None:
+    """End the process with ``code`` without the interpreter's final teardown, after its exit
+    handlers (temporary folders, logging) have run. pythonfmu's native library corrupts the
+    heap at process exit now and then ("corrupted double-linked list", exit code 134, after
+    every result was written; pythonfmu issue #228 reports the same): seen twice in about 45
+    runs of the command, and once in a CI run of the tests after all 377 had passed."""
     import atexit
 
-    code = main()
     try:
         sys.stdout.flush()
         sys.stderr.flush()
     finally:
         atexit._run_exitfuncs()
         os._exit(code)
+
+
+def entry() -> None:
+    """The ``awes-cosim`` command: :func:`main`, then :func:`exit_now`."""
+    exit_now(main())
 
 
 if __name__ == "__main__":

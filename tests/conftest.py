@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -52,3 +54,23 @@ def ideal_winch(built, tmp_path_factory) -> Path:
                                   "    tau = 1e-9 * tau\n    decay = math.exp(-h / tau)"))
     spec = next(s for s in build.FMUS if s.name == "winch")
     return build.build_fmu(spec, tmp / "out", source=source)
+
+
+_SESSION: dict[str, int] = {}
+
+
+def pytest_sessionfinish(session, exitstatus) -> None:
+    _SESSION["exitstatus"] = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config) -> None:
+    """A pytest process ends as the awes-cosim command does (orchestrator.cli.exit_now): the
+    FMUs it loaded, through pythonfmu, can corrupt the heap in the interpreter's teardown and
+    turn a passed run into exit code 134. Not when pytest runs inside another program."""
+    script = Path(sys.argv[0]) if sys.argv and sys.argv[0] else Path()
+    ours = script.name in ("pytest", "py.test") or script.parts[-2:] == ("pytest", "__main__.py")
+    if ours and "exitstatus" in _SESSION and not os.environ.get("AWES_COSIM_FULL_TEARDOWN"):
+        from orchestrator.cli import exit_now
+
+        exit_now(_SESSION["exitstatus"])
