@@ -227,12 +227,14 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
             if k == "project":
                 log("fault points: " + ", ".join(f"{n} {t:.2f} s" for n, t in points[k].items()))
         project = refs["project"]
+        already = sum(f.done() for f in jobs.values())  # while the no-failure runs flew
         log(f"{len(jobs)} more fault runs on "
-            f"{'the cluster' if scheduler else f'{workers} workers'}")
+            f"{'the cluster' if scheduler else f'{workers} workers'}"
+            + (f", {already} of them done already" if already else ""))
         keys = {f: key for key, f in jobs.items()}
         for n, f in enumerate(as_completed(list(jobs.values())), 1):
             done[keys[f]] = f.result()
-            if n % max(1, len(jobs) // 4) == 0 and n < len(jobs):
+            if n % max(1, len(jobs) // 4) == 0 and already < n < len(jobs):
                 log(f"  {n}/{len(jobs)} fault runs done ({time.perf_counter() - wall0:.0f} s "
                     "into the study)")
 

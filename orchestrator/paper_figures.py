@@ -86,7 +86,7 @@ def draw_all(out: Path, ref: dict, runs: dict, table: list[dict], points: dict,
             r = runs.get(("project", label, name, aftc_on))
             if r is not None:
                 ax.plot(r["time"], -r["aircraft.z"], color=POINT_COLORS[label], lw=1.0,
-                        label=f"{label} {name} ({points[name]:.1f} s)")
+                        label=f"{label} {name} ({points[name]:.2f} s)")
         ax.set(xlabel="time (s)", ylabel="height (m)",
                title=f"Fig. {fig_no}: altitude, rudder fault {'with' if aftc_on else 'without'}"
                      " AFTC")

@@ -54,13 +54,14 @@ class Event:
         return f"{self.component}.{self.variable}"
 
 
-def rudder_fault(time: float, angle_deg: float, time_origin: str | None = None) -> list[Event]:
-    """The paper's fault: the rudder sticks at ``angle_deg`` from ``time`` on (``time_origin``:
-    where the time came from, if not from --fault-time)."""
+def rudder_fault(time: float, angle_deg: float, time_origin: str | None = None,
+                 angle_origin: str | None = None) -> list[Event]:
+    """The paper's fault: the rudder sticks at ``angle_deg`` from ``time`` on (``time_origin``,
+    ``angle_origin``: where they came from, if not from --fault-time and --fault-value)."""
     return [Event(time, "aircraft", "rudder_stuck", "set", True, None,
                   time_origin or f"--fault-time {time:g}"),
             Event(time, "aircraft", "rudder_stuck_angle", "set", math.radians(angle_deg), None,
-                  f"--fault-value {angle_deg:g}")]
+                  angle_origin or f"--fault-value {angle_deg:g}")]
 
 
 def load(path: str | Path) -> list[Event]:

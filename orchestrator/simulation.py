@@ -853,12 +853,13 @@ def _fault_events(opt: RunOptions, stop_time: float) -> list[scen.Event]:
     if opt.fault != "rudder-stuck":
         return []
     angle = 0.0 if opt.fault_value_deg is None else opt.fault_value_deg
+    angle_origin = "the default --fault-value 0" if opt.fault_value_deg is None else None
     if opt.fault_time is None:
         if opt.fault_value_deg is None and not DEFAULT_FAULT_TIME < stop_time:
             return []
         return scen.rudder_fault(DEFAULT_FAULT_TIME, angle,
-                                 f"the default --fault-time {DEFAULT_FAULT_TIME:g}")
-    return scen.rudder_fault(opt.fault_time, angle)
+                                 f"the default --fault-time {DEFAULT_FAULT_TIME:g}", angle_origin)
+    return scen.rudder_fault(opt.fault_time, angle, None, angle_origin)
 
 
 def _check_run(mopt: MasterOptions, fault: dict | None, params: dict,
