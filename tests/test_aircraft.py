@@ -487,3 +487,125 @@ def test_standard_atmosphere_density():
     for h, rho in ((0.0, 1.2250), (1000.0, 1.1117), (5000.0, 0.73643), (11000.0, 0.36392),
                    (20000.0, 0.088035)):
         assert density(h) == pytest.approx(rho, rel=1.5e-3)
+
+
+# ------------------------------------------------------------------ forces in the equations
+
+def test_rate_damping_moments_are_the_derivatives_times_the_normalised_rates(aero):
+    """Eq (9) with a body rate alone (V 30 m/s along x, alpha = beta = 0): the moment it adds
+    is qbar S b C_l,p p b / 2V (and C_n,p for yaw), qbar S c C_m,q q c / 2V, qbar S b C_n,r r
+    b / 2V (and C_l,r for roll), and each opposes its own rate."""
+    P = AircraftParams()
+    ac = model(aero, rotors_enabled=False)
+    V, h = 30.0, 100.0
+    qbar = 0.5 * density(h) * V * V
+
+    def moment(rates):
+        x = initial_state((0.0, 0.0, -h), (V, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), rates=rates)
+        return np.array(ac.evaluate(x, Inputs(), detail=True)[1].aero_moment)
+
+    m0 = moment((0.0, 0.0, 0.0))
+    d = {k: aero.derivative(k, 0.0) for k in ("Cl_p", "Cn_p", "Cm_q", "Cl_r", "Cn_r")}
+    rate = 0.5
+    roll = moment((rate, 0.0, 0.0)) - m0
+    pitch = moment((0.0, rate, 0.0)) - m0
+    yaw = moment((0.0, 0.0, rate)) - m0
+    hat_b, hat_c = rate * P.b / (2 * V), rate * P.c / (2 * V)
+    assert roll == pytest.approx(qbar * P.S * P.b * hat_b * np.array(
+        [d["Cl_p"], 0.0, d["Cn_p"]]), rel=1e-9, abs=1e-9)
+    assert pitch == pytest.approx([0.0, qbar * P.S * P.c * hat_c * d["Cm_q"], 0.0],
+                                  rel=1e-9, abs=1e-9)
+    assert yaw == pytest.approx(qbar * P.S * P.b * hat_b * np.array(
+        [d["Cl_r"], 0.0, d["Cn_r"]]), rel=1e-9, abs=1e-9)
+    assert roll[0] < 0.0 and pitch[1] < 0.0 and yaw[2] < 0.0  # damping
+
+
+def test_rotor_thrust_lifts_along_minus_z_body(aero, rotor_tables):
+    """Level and at rest, aerodynamics off, four equal rotor speeds: dW/dt = g - sum(T) / m
+    (thrust along -z body, up), and no moment from equal thrusts."""
+    ac = model(aero, rotor_tables, aero_enabled=False)
+    x = initial_state((0.0, 0.0, -50.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    x[16:20] = [3000 * RPM] * 4
+    dx, det = ac.evaluate(x, Inputs(rotor_cmd=(3000 * RPM,) * 4), detail=True)
+    assert sum(det.thrust) > 100.0
+    assert dx[5] == pytest.approx(G - sum(det.thrust) / AircraftParams().mass, rel=1e-12)
+    assert dx[3] == pytest.approx(0.0, abs=1e-12) and dx[4] == pytest.approx(0.0, abs=1e-12)
+    assert det.rotor_moment[:2] == pytest.approx((0.0, 0.0), abs=1e-9)
+
+
+def test_the_tether_force_in_frame_a_accelerates_the_aircraft_along_it(aero):
+    """At rest, rolled, pitched and yawed, aerodynamics and rotors off: the body-axis
+    acceleration rotated to frame A is F_t / m + (0, 0, g) for a force F_t given in frame A."""
+    ac = model(aero, aero_enabled=False, rotors_enabled=False)
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        q = quat_of(rng.normal(size=3), rng.uniform(-math.pi, math.pi))
+        force = rng.normal(size=3) * 300.0
+        x = initial_state((0.0, 0.0, -100.0), (0.0, 0.0, 0.0), q)
+        dx, _ = ac.evaluate(x, Inputs(tether_force=tuple(force)))
+        accel_a = quat.rotate(q, tuple(dx[3:6]))
+        assert accel_a == pytest.approx(force / AircraftParams().mass + [0.0, 0.0, G],
+                                        rel=1e-12, abs=1e-12)
+
+
+def test_a_wind_from_the_side_is_sideslip_of_the_right_sign(aero):
+    """Nose along Y_A (yaw +90 deg), flying at 20 m/s along it, wind 10 m/s along X_A, which
+    is the aircraft's -y body axis: relative to the air it moves at (20, +10, 0) m/s in body
+    axes, so V = sqrt(500) m/s, alpha = 0 and beta = asin(10 / V) > 0."""
+    ac = model(aero, rotors_enabled=False)
+    x = initial_state((0.0, 0.0, -100.0), (20.0, 0.0, 0.0), quat_of((0, 0, 1), math.pi / 2))
+    _, det = ac.evaluate(x, Inputs(wind=(10.0, 0.0, 0.0)), detail=True)
+    assert det.airspeed == pytest.approx(math.sqrt(500.0))
+    assert det.beta == pytest.approx(math.asin(10.0 / math.sqrt(500.0)))
+    assert det.alpha == pytest.approx(0.0, abs=1e-12)
+
+
+# ------------------------------------------------------------------ rotor kinematics, power
+
+def test_hub_velocities_are_v_plus_omega_cross_r_and_rotors_damp_roll_and_pitch(
+        rotor_tables):
+    """Eq (1) against numpy's cross product for random rates; equal rotor speeds with a roll
+    (pitch) rate give a rotor moment against it: the side moving down meets more air."""
+    from fmus.common.rotor import hub_velocities
+
+    layout = RotorLayout()
+    rng = np.random.default_rng(2)
+    for _ in range(10):
+        v, w = rng.normal(size=3) * 10.0, rng.normal(size=3)
+        expected = [v + np.cross(w, r) for r in np.array(layout.positions())]
+        assert hub_velocities(tuple(v), tuple(w), layout) == pytest.approx(np.array(expected))
+    rs = RotorSet(rotor_tables, layout)
+    om = [3000 * RPM] * 4
+    for axis in (0, 1):
+        rates = [0.0, 0.0, 0.0]
+        rates[axis] = 0.5
+        _, _, m, _ = rs.forces((0.0, 0.0, 0.0), tuple(rates), om, 50.0, density(50.0))
+        assert m[axis] < 0.0, (axis, m)
+
+
+def test_profile_torque_in_hover_is_the_blade_element_integral():
+    """Eq (5) in hover: Q Omega = T v_i + b integral_0^R 1/2 rho c C_d0 (Omega r)^3 dr, the
+    integral by quadrature."""
+    prm = RotorParams()
+    rho, omega = 1.225, 4000 * RPM
+    thrust, v_i = solve_rotor(0.0, 0.0, 0.0, omega, rho, prm)
+    r = np.linspace(0.0, prm.radius, 20001)
+    integrand = 0.5 * rho * prm.chord * prm.cd0 * (omega * r) ** 3
+    profile = prm.blades * float(np.sum(0.5 * (integrand[1:] + integrand[:-1]) * np.diff(r)))
+    q = rotor_torque(thrust, v_i, 0.0, 0.0, 0.0, omega, rho, prm)
+    assert q * omega == pytest.approx(thrust * v_i + profile, rel=1e-6)
+
+
+def test_euler_angles_round_trip_and_compose_yaw_pitch_roll():
+    """from_euler(roll, pitch, yaw) is the 3-2-1 product q_z(yaw) q_y(pitch) q_x(roll), and
+    to_euler inverts it (the closed loop's initial attitude comes from these)."""
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        roll, yaw = rng.uniform(-math.pi, math.pi, size=2)
+        pitch = rng.uniform(-1.5, 1.5)
+        q = quat.from_euler(roll, pitch, yaw)
+        product = quat.multiply(quat.multiply(quat.axis_angle((0, 0, 1), yaw),
+                                              quat.axis_angle((0, 1, 0), pitch)),
+                                quat.axis_angle((1, 0, 0), roll))
+        assert q == pytest.approx(product, abs=1e-12)
+        assert quat.to_euler(q) == pytest.approx((roll, pitch, yaw), abs=1e-9)

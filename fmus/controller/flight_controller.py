@@ -93,6 +93,15 @@ class Commands:
     saturation_case: int = 0
 
 
+def velocity_from_air_data(airspeed: float, alpha: float, beta: float
+                           ) -> tuple[float, float, float]:
+    """Body-axis velocity relative to the air of airspeed V, alpha and beta (the inverse of
+    alpha = atan2(w, u), beta = asin(v / V)): (V cos a cos b, V sin b, V sin a cos b)."""
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    cb, sb = math.cos(beta), math.sin(beta)
+    return (airspeed * ca * cb, airspeed * sb, airspeed * sa * cb)
+
+
 class FlightController:
     """State of the discrete controller; :meth:`update` runs one control period."""
 
@@ -109,9 +118,7 @@ class FlightController:
 
     def rotor_limits(self, m: Measurements, h: float, rho: float) -> tuple[np.ndarray, np.ndarray]:
         """T_i,max and Q_i,max at Omega_max for the measured flight state."""
-        ca, sa = math.cos(m.alpha), math.sin(m.alpha)
-        cb, sb = math.cos(m.beta), math.sin(m.beta)
-        v_rel = (m.airspeed * ca * cb, m.airspeed * sb, m.airspeed * sa * cb)
+        v_rel = velocity_from_air_data(m.airspeed, m.alpha, m.beta)
         v_p = hub_velocities(v_rel, m.rates, self.p.layout)
         om = np.full(4, self.p.omega_max)
         t_max, v_i = self.tables.lookup(v_p, om, h)
