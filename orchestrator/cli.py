@@ -126,17 +126,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _run(args) -> int:
-    from .simulation import RunOptions, simulate
+    from .simulation import DEFAULT_VARIANT, RunOptions, simulate
 
-    defaults = RunOptions()
     opt = RunOptions(
-        structure=args.structure, variant=args.variant or defaults.variant,
-        stop_time=args.stop_time,
-        step=args.step, algorithm=args.algorithm,
+        structure=args.structure, variant=args.variant or DEFAULT_VARIANT,
+        stop_time=args.stop_time, step=args.step, algorithm=args.algorithm,
         order=args.order.split(",") if args.order else None, wind=args.wind,
         turbulence=args.turbulence, seed=args.seed, fault=args.fault,
-        fault_time=args.fault_time,
-        fault_value_deg=args.fault_value,
+        fault_time=args.fault_time, fault_value_deg=args.fault_value,
         aftc=False if args.no_aftc else None, overrides=args.overrides, replace=args.replace,
         scenario_file=args.scenario, out_dir=args.out, plots=not args.no_plots,
         progress=not args.quiet, reference=args.reference, debug=args.debug)

@@ -528,11 +528,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
                 planned = branches.plan(trunk)
             except KeyboardInterrupt:  # a second signal: the run is interrupted, no branch
                 trunk, status = None, "interrupted"
-            if trunk is not None and not isinstance(planned, list | tuple):
-                raise UsageError(f"a Branches plan returns a list of RunOptions, not "
-                                 f"{type(planned).__name__} {planned!r:.60}")
-            for b_opt in planned if trunk is not None else ():
-                _check_branch(opt, b_opt)
+            if trunk is not None:
+                _check_plan(opt, planned)
             for b_opt in planned if trunk is not None and saves is not None else ():
                 if any(s.failed_status for s in slaves.values()):
                     break  # a branch left an FMU failed: the others run from the start
@@ -661,17 +658,22 @@ def _check_trunk(opt: RunOptions) -> None:
                          f"{getattr(opt, why)!r}")
 
 
-def _check_branch(trunk: RunOptions, branch: RunOptions) -> None:
-    """UsageError unless ``branch`` (RunOptions) differs from ``trunk`` only in the fault."""
-    if not isinstance(branch, RunOptions):
-        raise UsageError(f"a Branches plan returns a list of RunOptions, not one holding "
-                         f"{type(branch).__name__} {branch!r:.60}")
-    own = {k: v for k, v in asdict(trunk).items() if k not in _BRANCH_FIELDS}
-    theirs = {k: v for k, v in asdict(branch).items() if k not in _BRANCH_FIELDS}
-    differ = sorted(k for k in own if own[k] != theirs[k])
-    if differ:
-        raise UsageError(f"a branch may change only {', '.join(_BRANCH_FIELDS)}, not "
-                         f"{', '.join(differ)}")
+def _check_plan(trunk: RunOptions, planned) -> None:
+    """UsageError unless a Branches plan returned a list of RunOptions, each differing from
+    ``trunk`` only in the fault."""
+    if not isinstance(planned, list | tuple):
+        raise UsageError(f"a Branches plan returns a list of RunOptions, not "
+                         f"{type(planned).__name__}")
+    for branch in planned:
+        if not isinstance(branch, RunOptions):
+            raise UsageError(f"a Branches plan returns a list of RunOptions, not one holding "
+                             f"{type(branch).__name__}")
+        own = {k: v for k, v in asdict(trunk).items() if k not in _BRANCH_FIELDS}
+        theirs = {k: v for k, v in asdict(branch).items() if k not in _BRANCH_FIELDS}
+        differ = sorted(k for k in own if own[k] != theirs[k])
+        if differ:
+            raise UsageError(f"a branch may change only {', '.join(_BRANCH_FIELDS)}, not "
+                             f"{', '.join(differ)}")
 
 
 class _Saves:
