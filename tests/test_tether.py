@@ -417,3 +417,31 @@ def test_published_shape_points_lie_on_the_chain(n_nodes):
     assert np.allclose(points, expected, rtol=0, atol=1e-9)
     if n_nodes == SHAPE_POINTS:
         assert np.array_equal(points, fmu.model.pos)
+
+
+def test_the_rosenbrock_forcing_rate_is_the_time_derivative_of_the_node_forces():
+    """dF/dt at fixed nodes on a sagging tether (the lumped catenary, every segment taut and
+    turned from the next): reeling in (l_t_dot = -3 m/s) and moving the aircraft end
+    (3 m/s) change the node forces as forcing_rate says, against central differences of
+    segment_forces. Damping and drag off: the W-method's rate leaves their part out."""
+    p = TetherParams(damping=0.0, drag_enabled=False)
+    model = TetherModel(p)
+    pos, vel = lumped_catenary(SPAN, HANG_LENGTH, p), np.zeros((p.n_nodes, 3))
+    end, zero = np.array([SPAN, 0.0, 0.0]), np.zeros(3)
+
+    def forces(end_at, length, rate, end_vel):
+        return model.segment_forces(pos, vel, end_at, end_vel, length, rate, zero, RHO)
+
+    for rate, end_vel in ((-3.0, zero), (0.0, np.array([1.0, 2.0, -2.0]))):
+        _, _, _, tension, e, L = forces(end, HANG_LENGTH, rate, end_vel)
+        assert np.all(L > HANG_LENGTH / (p.n_nodes + 1))  # taut
+        K_end = model._jacobians(tension, e, L, HANG_LENGTH)[2]
+        rate_of_f = model.forcing_rate(tension, e, L, HANG_LENGTH, rate, K_end, end_vel)
+        d = 1e-6
+        ahead = forces(end + d * end_vel, HANG_LENGTH + d * rate, rate, end_vel)[0]
+        behind = forces(end - d * end_vel, HANG_LENGTH - d * rate, rate, end_vel)[0]
+        numeric = ((ahead - behind) / (2 * d)).reshape(-1)
+        scale = np.abs(numeric).max()
+        assert scale > 10.0  # N/s: the nodes do feel it (it cancels on a straight tether)
+        # what is left out: the rest length's change of the lumped weight, ~1e-2 N/s
+        assert rate_of_f == pytest.approx(numeric, abs=1e-4 * scale)

@@ -153,6 +153,21 @@ class TetherModel:
         """Mass of each node: one segment's worth of tether (kg)."""
         return self.p.mass_per_length * length / (self.p.n_nodes + 1)
 
+    def forcing_rate(self, tension, e, L, length: float, length_rate: float, K_end,
+                     end_vel: np.ndarray) -> np.ndarray:
+        """dF/dt (3N,) at fixed node states: the changing rest length (dT/dl_t l_t_dot along
+        each taut segment) and the moving aircraft end (K_end v_end on the last node).
+        Rosenbrock methods need it on stiff problems with time-dependent forcing, or they lose
+        an order (a stiff tether lags a moving end by O(h v) instead of O(h^2)). The weight's
+        and the damper's dependence on them is left out (a W-method approximation)."""
+        taut = (L > length / (self.p.n_nodes + 1)) & (tension > 0.0)
+        dT = np.where(taut, -self.p.axial_stiffness * (self.p.n_nodes + 1) * L / length**2, 0.0)
+        df_seg = (dT * length_rate)[:, None] * e
+        F_t = df_seg[1:] - df_seg[:-1]
+        if taut[-1]:  # a slack end segment transmits nothing, whatever the end does
+            F_t[-1] += K_end @ end_vel
+        return F_t.reshape(-1)
+
     def step(self, h: float, end: np.ndarray, end_vel: np.ndarray, length: float,
              length_rate: float, wind: np.ndarray, rho: float, substeps: int) -> None:
         """Advance the nodes over a communication step h (aircraft end and length move linearly).
@@ -171,16 +186,7 @@ class TetherModel:
                                                      length_rate, wind, rho)
         K, C, K_end = self._jacobians(tension, e, L, length)
         A_inv = np.linalg.inv(m * np.eye(3 * self.p.n_nodes) - gh * C - gh * gh * K)
-        # dF/dt at fixed node states: the moving aircraft end and the changing rest length.
-        # Rosenbrock methods need it on stiff problems with time-dependent forcing, or they
-        # lose an order (a stiff tether lags a moving end by O(h v) instead of O(h^2)).
-        taut = (L > length / (self.p.n_nodes + 1)) & (tension > 0.0)
-        dT = np.where(taut, -self.p.axial_stiffness * (self.p.n_nodes + 1) * L / length**2, 0.0)
-        df_seg = (dT * length_rate)[:, None] * e
-        F_t = df_seg[1:] - df_seg[:-1]
-        if taut[-1]:  # a slack end segment transmits nothing, whatever the end does
-            F_t[-1] += move * (K_end @ end_vel)
-        F_t = F_t.reshape(-1)
+        F_t = self.forcing_rate(tension, e, L, length, length_rate, K_end, move * end_vel)
         for s in range(substeps):
             t0 = s * dt
             l0 = length + t0 * length_rate
