@@ -273,14 +273,21 @@ def test_a_no_fault_run_without_loops_says_so(monkeypatch):
     assert row["status"] == "no-fault run completed: no loops" and calls == ["none"]
 
 
+def _looping_columns() -> dict[str, np.ndarray]:
+    """A no-fault run's columns for a stubbed run_one: 45 s of a loop in the traction frame
+    (one radian a second), the aircraft at the origin."""
+    ref = {"time": np.linspace(0.0, 45.0, 4501)}
+    ref["controller.pos_L"], ref["controller.pos_M"] = np.cos(ref["time"]), np.sin(ref["time"])
+    ref.update({c: np.zeros(4501) for c in ("aircraft.x", "aircraft.y", "aircraft.z")})
+    return ref
+
+
 def test_a_fault_run_that_ended_before_its_first_step_is_the_rows_status(monkeypatch):
     """A branched fault run with no columns (interrupted while it was restored, say) gives the
     row status 'fault run interrupted: None', not an error in the distances."""
     from orchestrator import campaign
 
-    ref = {"time": np.linspace(0.0, 45.0, 4501)}
-    ref["controller.pos_L"], ref["controller.pos_M"] = np.cos(ref["time"]), np.sin(ref["time"])
-    ref.update({c: np.zeros(4501) for c in ("aircraft.x", "aircraft.y", "aircraft.z")})
+    ref = _looping_columns()
 
     def run_one(archive, options, columns, branches=None):
         return {"summary": {"status": "completed", "error": None, "loop_period_s": 6.3,
@@ -302,9 +309,7 @@ def test_a_row_of_a_system_without_aftc_replays_with_aftc_on(monkeypatch, built)
     from orchestrator.cli import build_parser
     from orchestrator.simulation import simulate
 
-    ref = {"time": np.linspace(0.0, 45.0, 4501)}
-    ref["controller.pos_L"], ref["controller.pos_M"] = np.cos(ref["time"]), np.sin(ref["time"])
-    ref.update({c: np.zeros(4501) for c in ("aircraft.x", "aircraft.y", "aircraft.z")})
+    ref = _looping_columns()
     options = []
 
     def run_one(archive, opts, columns, branches=None):
