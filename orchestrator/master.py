@@ -157,6 +157,17 @@ class MasterOptions:
     init_tolerance: float = 1e-10
     init_max_iterations: int = 100
 
+    @property
+    def n_steps(self) -> int:
+        """Communication steps: start + k h, the last point the stop time itself. A stop time
+        that is not a whole number of steps gets a shorter last step (one stretched by at most
+        1e-9 h, as much as an FMU's own tolerance on the step, when it lies that close)."""
+        return max(1, math.ceil((self.stop_time - self.start_time) / self.step - 1e-9))
+
+    def point(self, k: int) -> float:
+        """Communication point k: start + k h, and exactly the stop time at the last one."""
+        return self.stop_time if k >= self.n_steps else self.start_time + k * self.step
+
 
 def read_description(fmu_path: Path):
     """fmpy's model description of an FMU; FmuError naming the file if it cannot be read."""
@@ -460,18 +471,13 @@ class Master:
                                     np.array([e[2] for e in entries]),
                                     np.array([e[3] for e in entries]),
                                     np.full(k, np.nan), np.full(k, np.nan))
-        # communication points start + k h, the last one the stop time itself: a stop time that
-        # is not a whole number of steps gets a shorter last step (one stretched by at most
-        # 1e-9 h, as much as an FMU's own tolerance on the step, when it lies that close)
-        span = (options.stop_time - options.start_time) / options.step
-        self.n_steps = max(1, math.ceil(span - 1e-9))
+        self.n_steps = options.n_steps
         self.k = 0
         self.time = options.start_time
 
     def point(self, k: int) -> float:
-        """Communication point k: start + k h, and exactly the stop time at the last one."""
-        opt = self.options
-        return opt.stop_time if k >= self.n_steps else opt.start_time + k * opt.step
+        """Communication point k (:meth:`MasterOptions.point`)."""
+        return self.options.point(k)
 
     # ----------------------------------------------------------------- plumbing
     def _feed(self, name: str) -> None:

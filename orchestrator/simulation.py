@@ -44,6 +44,11 @@ class Terminated(KeyboardInterrupt):
     like Ctrl-C, so the run ends as "interrupted" with its results and summary written."""
 
 
+def stop_reason(stop: BaseException | None) -> str:
+    """The summary's ``error`` of an interrupted run: which signal stopped it."""
+    return "terminated (SIGTERM)" if isinstance(stop, Terminated) else "interrupted (SIGINT)"
+
+
 class _DeferredStop:
     """SIGINT (Ctrl-C) and SIGTERM while FMUs run, turned into a stop between two steps.
 
@@ -527,7 +532,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
                                    None)
                 planned = branches.plan(trunk)
             except KeyboardInterrupt:  # a second signal: the run is interrupted, no branch
-                trunk, status = None, "interrupted"
+                trunk, status, error = None, "interrupted", stop_reason(stop.received)
             if trunk is not None:
                 _check_plan(opt, planned)
             for b_opt in planned if trunk is not None and saves is not None else ():
@@ -555,7 +560,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
 
     if stop.pending is not None and status == "completed":  # a signal while the FMUs closed
         status = "interrupted"
-        error = "terminated (SIGTERM)" if isinstance(stop.pending, Terminated) else None
+        error = stop_reason(stop.pending)
     if trunk is not None:  # its summary was made before the branches ran (their FMU times)
         result = trunk
         result.summary.update(status=status, error=error)
@@ -614,11 +619,11 @@ def _advance(master: Master, runner: scen.ScenarioRunner, obs: list[Observer],
                 break  # ground contact: the flight is over
     except KeyboardInterrupt as err:
         status = "interrupted"
-        error = "terminated (SIGTERM)" if isinstance(err, Terminated) else None
+        error = stop_reason(err)
     except SimulationError as err:  # keep what was computed: summary, plots, results.csv
         if stop.received is not None:  # a second signal, raised inside an FMU's code
             status = "interrupted"
-            error = "terminated (SIGTERM)" if isinstance(stop.received, Terminated) else None
+            error = stop_reason(stop.received)
         else:
             status, error = "failed", str(err)
     finally:
@@ -775,6 +780,10 @@ class _Run:
             summary.update(reference_distances(res, reference, fault))
         return RunResult(res, summary, None, params, options=opt)
 
+    def _interrupted(self, opt: RunOptions) -> RunResult:
+        """A branch a signal stopped before it had results."""
+        return _bare_result(opt, self.params, "interrupted", stop_reason(self.stop.received))
+
     def branch(self, opt: RunOptions, saves: _Saves, trunk: Recorder,
                origins: dict) -> RunResult:
         """One branch (see :class:`Branches`): restored, then run to the stop time."""
@@ -790,10 +799,10 @@ class _Run:
             master.restore_state(saves.states[k])
         except (UsageError, scen.ScenarioError, SimulationError) as err:
             if self.stop.received is not None and isinstance(err, SimulationError):
-                return _bare_result(opt, self.params, "interrupted", None)  # inside an FMU
+                return self._interrupted(opt)  # inside an FMU
             return _bare_result(opt, self.params, "failed", str(err))
         except KeyboardInterrupt:  # a second signal
-            return _bare_result(opt, self.params, "interrupted", None)
+            return self._interrupted(opt)
         recorder = Recorder()
         recorder.start(master.columns, self.mopt.start_time, self.mopt.stop_time)
         recorder.extend(trunk, k + 1)
@@ -804,7 +813,7 @@ class _Run:
             return replace(self, opt=opt).result(status, error, recorder, runner, fault, wall0,
                                                  0.0, None, branched_from=master.point(k))
         except KeyboardInterrupt:  # a second signal
-            return _bare_result(opt, self.params, "interrupted", None)
+            return self._interrupted(opt)
 
 
 def _bare_result(opt: RunOptions, params: dict, status: str, error: str | None) -> RunResult:
@@ -868,7 +877,7 @@ def _check_run(mopt: MasterOptions, fault: dict | None, params: dict,
                slaves: dict[str, Slave], step_origin: str, events: list[scen.Event]) -> None:
     """What would only fail once the FMUs run: a stuck angle beyond the rudder's travel (the
     fault's, or one an event sets later), a fault after the end, a communication step longer
-    than the controller's sample period."""
+    than the controller's sample period, an event too late to act."""
     limit = _param(params, "aircraft", "rudder_limit", slaves)
     angles = [(fault["value"], fault["value_origin"])] if fault else []
     angles += [(math.degrees(e.value), e.origin) for e in events
@@ -882,6 +891,12 @@ def _check_run(mopt: MasterOptions, fault: dict | None, params: dict,
                 if "--fault-time" in fault["origin"] else "")
         raise UsageError(f"{fault['origin']}: the run ends at {mopt.stop_time:g} s, before "
                          f"the fault at {fault['time_s']:g} s{hint}")
+    last = mopt.point(mopt.n_steps - 1)  # events act at a point, before the step from it
+    for e in events:
+        if not e.time <= last + 0.5 * mopt.step:  # ScenarioRunner.apply: within half a step
+            raise UsageError(f"{e.origin}: time {e.time:g} s: the run ends at "
+                             f"{mopt.stop_time:g} s, so the event would never act (its last "
+                             f"step starts at {last:g} s)")
     period = _param(params, "controller", "period", slaves)
     if period is not None and mopt.step > period * (1.0 + 1e-9):
         raise UsageError(f"{step_origin}: longer than the controller's sample period, "

@@ -222,6 +222,29 @@ def test_a_bad_scenario_event_is_refused_before_the_run(built, tmp_path, event, 
     assert line == f"awes-cosim: error: {scenario}: event 1: {message}", line
 
 
+@pytest.mark.parametrize("time, acts_at", [(1.994, 1.99), (1.996, None), (2.0, None),
+                                           (3.0, None)])
+def test_an_event_acts_at_the_last_point_or_is_refused_as_too_late(built, tmp_path, time,
+                                                                    acts_at):
+    """A run to 2 s in 0.01 s steps: its last step starts at 1.99 s, and an event acts at the
+    point within half a step of it. One at 1.994 s acts at 1.99 s; one later (1.996 s, the stop
+    time, after it) would never act and is refused before the run, not dropped."""
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(f'[[event]]\ntime = {time}\nvariable = "controller.force_ref"\n'
+                        "value = 500.0\n")
+    if acts_at is not None:
+        r = simulate(fault="none", scenario_file=str(scenario), stop_time=2.0,
+                     keep_files=False, plots=False, progress=False)
+        assert [e["time_s"] for e in r.summary["scenario"]] == [pytest.approx(acts_at)]
+        return
+    out = cli("run", "--stop-time", "2", "--out", str(tmp_path / "r"), "--scenario",
+              str(scenario))
+    assert out.returncode == 2 and out.stderr.strip() == (
+        f"awes-cosim: error: {scenario}: event 1: time {time:g} s: the run ends at 2 s, so the "
+        "event would never act (its last step starts at 1.99 s)"), out.stderr
+    assert not (tmp_path / "r").exists()
+
+
 def test_a_scenario_that_is_not_a_table_of_events_is_named(built, tmp_path):
     """A JSON scenario whose top level is a list: one line, exit code 2, nothing written."""
     scenario = tmp_path / "s.json"
@@ -393,7 +416,7 @@ def _signal_when(proc: subprocess.Popen, ready, sig: int, timeout: float = 120.0
 
 
 @pytest.mark.parametrize("sig, code, error, twice", [
-    (signal.SIGINT, 130, None, False),
+    (signal.SIGINT, 130, "interrupted (SIGINT)", False),
     (signal.SIGTERM, 143, "terminated (SIGTERM)", False),
     (signal.SIGTERM, 143, "terminated (SIGTERM)", True),
 ])
