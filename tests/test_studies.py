@@ -60,6 +60,28 @@ def test_paper_faults_are_detected_and_aftc_keeps_the_path(paper):
         assert off["max_distance_m"] > 60.0  # without recovery the path is lost
 
 
+def test_the_paper_still_writes_the_documented_table(paper):
+    """The study run here gives docs/figures/table.csv, the table docs/results.md prints
+    (tests/test_docs.py), to its three decimals: a change to the physics, the controller or the
+    study that moves a documented number fails here until `awes-cosim paper --out
+    docs/figures` is rerun and the page updated."""
+    _, tables = paper
+    with (Path(__file__).resolve().parents[1] / "docs" / "figures" / "table.csv").open() as f:
+        documented = {(r["position"], r["aftc"] == "True"): r for r in csv.DictReader(f)}
+    assert len(tables["rows"]) == len(documented)
+    for row in tables["rows"]:
+        doc = documented[row["position"], row["aftc"]]
+        for key in ("detected", "false_alarm", "status"):
+            assert str(row[key]) == doc[key], (row["position"], row["aftc"], key)
+        for key in ("fault_time_s", "detection_delay_s", "avg_distance_m", "max_distance_m",
+                    "min_altitude_m", "ground_contact_time_s"):
+            expected = float(doc[key]) if doc[key] else None
+            assert (row[key] is None) == (expected is None), (row["position"], key)
+            if expected is not None:
+                assert row[key] == pytest.approx(expected, abs=2e-3), (
+                    row["position"], row["aftc"], key)
+
+
 @contextlib.contextmanager
 def dask_cluster_processes(tmp_path):
     """A Dask cluster as a user starts one: `dask scheduler` and a `dask worker`, as processes."""
