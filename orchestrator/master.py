@@ -168,6 +168,11 @@ class MasterOptions:
         """Communication point k: start + k h, and exactly the stop time at the last one."""
         return self.stop_time if k >= self.n_steps else self.start_time + k * self.step
 
+    @property
+    def uniform(self) -> bool:
+        """Whether every step is ``step`` long (the stop time is on the step grid)."""
+        return (self.stop_time - self.start_time) / self.step > self.n_steps - 1e-9
+
 
 def read_description(fmu_path: Path):
     """fmpy's model description of an FMU; FmuError naming the file if it cannot be read."""

@@ -316,7 +316,7 @@ def check_options(structure: ssp.SystemStructure, options: list[RunOptions]) -> 
                     for n, c in structure.components.items()}
     ssp.check(structure, descriptions)
     variables = {n: {v.name: v for v in md.modelVariables} for n, md in descriptions.items()}
-    described = {n: _Described(v) for n, v in variables.items()}
+    described = {n: _Described(variables[n], md) for n, md in descriptions.items()}
     for opt in options:
         params = assemble_parameters(structure, variables, opt)
         mopt = master_options(opt, structure, described)
@@ -329,9 +329,10 @@ def check_options(structure: ssp.SystemStructure, options: list[RunOptions]) -> 
 @dataclass
 class _Described:
     """A component as its model description gives it: what _param and master_options read of
-    a Slave (its variables by name), for checks before any FMU is loaded."""
+    a Slave (its variables by name, the description), for checks before any FMU is loaded."""
 
     variables: dict
+    md: object
 
 
 def _param(params: dict, comp: str, name: str, slaves: dict[str, Slave], default=None):
@@ -386,6 +387,15 @@ def master_options(opt: RunOptions, structure: ssp.SystemStructure,
         raise UsageError(f"{_step_origin(opt, file, mopt)}: {steps:.3g} communication steps for "
                          f"{mopt.stop_time - mopt.start_time:g} s, more than {MAX_STEPS:.0e} "
                          "(results.csv has a row for each)")
+    fixed = [n for n, s in slaves.items()
+             if not s.md.coSimulation.canHandleVariableCommunicationStepSize]
+    if fixed and not mopt.uniform:  # FMI 2.0: such an FMU is stepped with one step size
+        comp = structure.components[fixed[0]]
+        raise UsageError(f"{'--stop-time' if opt.stop_time is not None else 'stop time'} "
+                         f"{mopt.stop_time:g}: not a whole number of {mopt.step:g} s steps "
+                         f"from {mopt.start_time:g} s, and {fixed[0]} ({comp.source}) cannot "
+                         "take a shorter last step (canHandleVariableCommunicationStepSize "
+                         "is false)")
     if mopt.algorithm not in ssp.ALGORITHMS:
         raise UsageError(f"--algorithm {mopt.algorithm}: expected {' or '.join(ssp.ALGORITHMS)}")
     if opt.order and sorted(opt.order) != sorted(slaves):

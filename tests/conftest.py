@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from fmus.common.rotor import RotorParams, RotorTables, TableGrid, build_tables
+from fmus.common.rotor import RotorTables, TableGrid
 from orchestrator import build
 
 
@@ -33,9 +33,25 @@ def built() -> dict[str, Path]:
     return {**{f"fmu:{k}": v for k, v in fmus.items()}, **{f"ssp:{k}": v for k, v in ssps.items()}}
 
 
-def fresh_tables(**grid) -> RotorTables:
-    """Tables for a custom grid (for tests that need other ranges)."""
-    return build_tables(RotorParams(), TableGrid(**grid))
+@pytest.fixture
+def edited_fmu(built, tmp_path):
+    """A built FMU with one attribute of its model description changed, as an FMU of another
+    tool may declare it: ``edited_fmu("winch", b'canGetAndSetFMUstate="true"', b'..."false"')``
+    gives the path of the copy."""
+    import zipfile
+
+    def edit(name: str, old: bytes, new: bytes) -> Path:
+        path = tmp_path / f"{name}-edited.fmu"
+        with zipfile.ZipFile(built[f"fmu:{name}"]) as src, zipfile.ZipFile(path, "w") as dst:
+            for item in src.infolist():
+                data = src.read(item)
+                if item.filename == "modelDescription.xml":
+                    assert old in data
+                    data = data.replace(old, new)
+                dst.writestr(item, data)
+        return path
+
+    return edit
 
 
 @pytest.fixture(scope="session")

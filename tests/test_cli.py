@@ -154,6 +154,25 @@ def test_replace_runs_the_system_with_another_fmu(built, ideal_winch, tmp_path):
     assert speeds["built"].max() > 1e-3
 
 
+def test_an_fmu_that_cannot_vary_its_step_gets_no_shorter_last_step(edited_fmu, tmp_path):
+    """A winch declaring canHandleVariableCommunicationStepSize="false" (FMI 2.0: stepped with
+    one step size throughout) runs to a stop time on the step grid; one off it, which would end
+    with a shorter step, is refused before the run, and before a campaign's workers start."""
+    winch = edited_fmu("winch", b'canHandleVariableCommunicationStepSize="true"',
+                       b'canHandleVariableCommunicationStepSize="false"')
+    r = simulate(stop_time=0.1, replace=[f"winch={winch}"], keep_files=False, plots=False,
+                 progress=False)
+    assert r.summary["status"] == "completed" and r.results["time"][-1] == pytest.approx(0.1)
+    for command in (["run", "--stop-time", "0.105"], ["campaign", "--runs", "1",
+                                                       "--stop-time", "40.005"]):
+        out = cli(*command, "--replace", f"winch={winch}", "--out", str(tmp_path / "r"))
+        assert out.returncode == 2 and out.stderr.strip() == (
+            f"awes-cosim: error: --stop-time {command[-1]}: not a whole number of 0.01 s steps "
+            f"from 0 s, and winch ({winch}) cannot take a shorter last step "
+            "(canHandleVariableCommunicationStepSize is false)"), out.stderr
+        assert not (tmp_path / "r").exists()
+
+
 @pytest.mark.parametrize("item, message", [
     ("pilot={fmu}", "--replace pilot={fmu}: no component 'pilot'"),
     ("tether={fmu}", "connector 'tether.aircraft_x': no such variable in {fmu}"),

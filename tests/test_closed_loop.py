@@ -186,24 +186,14 @@ def test_branches_refuse_what_would_not_equal_a_run_from_the_start(built):
     assert np.array_equal(trunk.branches[0].results, trunk.results)
 
 
-def test_branches_run_from_the_start_when_an_fmu_cannot_save_its_state(built, tmp_path,
+def test_branches_run_from_the_start_when_an_fmu_cannot_save_its_state(edited_fmu,
                                                                       monkeypatch):
     """A winch whose model description says canGetAndSetFMUstate="false" (as one from another
     tool may): the branches are runs from the start, with the same results; an interrupted one
     ends the branching."""
-    import zipfile
-
     from orchestrator.simulation import Branches
 
-    winch = tmp_path / "winch.fmu"
-    with zipfile.ZipFile(built["fmu:winch"]) as src, zipfile.ZipFile(winch, "w") as dst:
-        for item in src.infolist():
-            data = src.read(item)
-            if item.filename == "modelDescription.xml":
-                assert b'canGetAndSetFMUstate="true"' in data
-                data = data.replace(b'canGetAndSetFMUstate="true"',
-                                    b'canGetAndSetFMUstate="false"')
-            dst.writestr(item, data)
+    winch = edited_fmu("winch", b'canGetAndSetFMUstate="true"', b'canGetAndSetFMUstate="false"')
     kw = {"stop_time": 8.0, "plots": False, "progress": False, "keep_files": False,
           "replace": [f"winch={winch}"]}
     trunk = simulate(fault="none", branches=Branches(
