@@ -140,6 +140,9 @@ def _run(args) -> int:
     result = simulate(opt)
     if not args.quiet:
         print(report(result.summary, result.out_dir))
+    for name, w in result.summary.get("fmu_warnings", {}).items():
+        print(f"awes-cosim: warning: {name} logged {w['count']} warning"
+              f"{'s' if w['count'] > 1 else ''} (the first: {w['first']})", file=sys.stderr)
     if result.summary["status"] == "failed":
         print(f"awes-cosim: error: {result.summary['error']}", file=sys.stderr)
         return EXIT_FAILED

@@ -24,12 +24,18 @@ least 1), then all exit initialization mode.
 from __future__ import annotations
 
 import atexit
+import collections
+import contextlib
 import ctypes
 import hashlib
+import importlib.util
 import math
 import re
 import shutil
+import sys
 import time
+import types
+import weakref
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,6 +57,7 @@ from .scratch import mkdtemp
 ALGORITHMS = ("gauss-seidel", "jacobi")
 CONNECTABLE_TYPES = ("Real", "Integer", "Boolean")  # types a connection may carry, in buffer order
 _STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
+MESSAGES_KEPT = 200  # an FMU's last log messages kept in memory (all are counted)
 
 
 # fmpy's logger proxy is process-wide, so one callback receives every FMU's messages and hands
@@ -112,6 +119,10 @@ def _extract(fmu_path: Path) -> str:
 # finds that namespace freed. Before each instantiation the master adds the reference it will
 # release (importing the module first, so that even the first instantiation is covered).
 _KEPT_NAMESPACES: list[dict] = []
+# The wrapper imports the entry module by name, so two FMUs whose scripts share a name (model.py
+# from two vendors) would both run the first one's code. Each FMU's module is loaded from its own
+# resources folder and put under its name in sys.modules before each of its instantiations.
+_MODULES: dict[str, types.ModuleType] = {}  # resources folder -> its entry module
 
 
 def _guard_pythonfmu(slave: Slave) -> None:
@@ -121,14 +132,24 @@ def _guard_pythonfmu(slave: Slave) -> None:
     name_file = resources / "slavemodule.txt"
     if not name_file.exists():
         return
-    import importlib
-    import sys
-
     name = name_file.read_text().strip()
-    if name not in sys.modules:
-        sys.path.append(str(resources))
-        importlib.import_module(name)
-    _KEPT_NAMESPACES.append(vars(sys.modules[name]))  # the reference this instance will release
+    module = _MODULES.get(str(resources))
+    if module is None:
+        spec = importlib.util.spec_from_file_location(name, resources / f"{name}.py")
+        if spec is None or spec.loader is None:
+            return  # not a script pythonfmu wrote: left to the wrapper
+        module = importlib.util.module_from_spec(spec)
+        if str(resources) not in sys.path:
+            sys.path.append(str(resources))  # the script's own imports (pythonfmu among them)
+        sys.modules[name] = module
+        try:
+            spec.loader.exec_module(module)
+        except BaseException:
+            del sys.modules[name]
+            raise
+        _MODULES[str(resources)] = module
+    sys.modules[name] = module
+    _KEPT_NAMESPACES.append(vars(module))  # the reference this instance will release
 
 
 @atexit.register
@@ -212,7 +233,13 @@ class Slave:
         self.md = read_cosimulation_description(fmu_path)
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.unzipdir = _extract(Path(fmu_path))
-        self.messages: list[str] = []
+        # the last MESSAGES_KEPT log messages as (number, status, text); received counts all,
+        # warnings counts those with fmi2Warning and first_warning keeps the first one's text
+        self.messages: collections.deque[tuple[int, int, str]] = collections.deque(
+            maxlen=MESSAGES_KEPT)
+        self.received = 0
+        self.warnings = 0
+        self.first_warning: str | None = None
         self.debug = debug
         self.instance_name = _register(self)
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
@@ -229,18 +256,24 @@ class Slave:
 
     def receive(self, status: int, message: str) -> None:
         """A log message from this FMU."""
-        self.messages.append(f"[{_STATUS[status] if 0 <= status < 6 else status}] {message}")
+        self.messages.append((self.received, status, message))
+        self.received += 1
+        if status == 1:
+            self.warnings += 1
+            if self.first_warning is None:
+                self.first_warning = _condensed(message)
         if self.debug:
-            print(f"{self.name}: {self.messages[-1]}")
+            print(f"{self.name}: [{_STATUS[status] if 0 <= status < 6 else status}] {message}")
 
     def instantiate(self) -> None:
         """fmi2Instantiate (guarding pythonfmu FMUs, see :func:`_guard_pythonfmu`)."""
         _guard_pythonfmu(self)
+        since = self.received
         try:
             self.fmu.instantiate(callbacks=_callbacks(), loggingOn=True)
         except Exception:  # fmpy raises a bare Exception when fmi2Instantiate returns NULL
             raise SimulationError(f"{self.name}: fmi2Instantiate failed: "
-                                  f"{self.last_error()}") from None
+                                  f"{self.last_error(since)}") from None
         self.instantiated = True
 
     def bind(self, inputs: list[str]) -> None:
@@ -313,15 +346,15 @@ class Slave:
                   "Boolean": self.fmu.getBoolean, "String": self.fmu.getString}[v.type]
         return getter([v.valueReference])[0]
 
-    def last_error(self) -> str:
-        """The FMU's most recent error message, condensed to its last line."""
-        for m in reversed(self.messages):
-            if m.startswith(("[ERROR]", "[FATAL]", "[WARNING]")):
-                lines = [ln.strip() for ln in m.splitlines() if ln.strip()]
-                last = lines[-1] if lines else m
-                # pythonfmu logs an exception as its repr: keep the FMU's own words
-                raised = re.fullmatch(r"(\[\w+\] )?\w+(Error|Exception)\((['\"])(.*)\3\)", last)
-                return f"{raised.group(1) or ''}{raised.group(4)}" if raised else last
+    def last_error(self, since: int = 0) -> str:
+        """Why a call failed: the FMU's last message with a failing status (discard, error,
+        fatal) among those numbered ``since`` on (those the call logged), else its last
+        warning, else its last message, condensed to one line."""
+        logged = [(status, text) for k, status, text in self.messages if k >= since]
+        for wanted in ((2, 3, 4), (1,), (0, 5)):
+            for status, text in reversed(logged):
+                if status in wanted:
+                    return _condensed(text)
         return "no message from the FMU"
 
     def close(self) -> None:
@@ -342,6 +375,15 @@ class Slave:
                 pass
             self.instantiated = False
         _INSTANCES.pop(self.instance_name, None)
+
+
+def _condensed(message: str) -> str:
+    """An FMU's log message in one line: its last line, and of an exception that pythonfmu
+    logs as its repr (ValueError('...')) the FMU's own words."""
+    lines = [ln.strip() for ln in message.splitlines() if ln.strip()]
+    last = lines[-1] if lines else message.strip()
+    raised = re.fullmatch(r"\w+(Error|Exception)\((['\"])(.*)\2\)", last)
+    return raised.group(3) if raised else last
 
 
 @dataclass
@@ -426,7 +468,7 @@ def stepping_order(structure: ssp.SystemStructure, slaves: dict[str, Slave],
     return order
 
 
-@dataclass
+@dataclass(eq=False)  # one saved point is itself, not its values (kept in a WeakSet)
 class MasterState:
     """A saved communication point of a :class:`Master` (see :meth:`Master.save_state`)."""
 
@@ -479,6 +521,9 @@ class Master:
         self.n_steps = options.n_steps
         self.k = 0
         self.time = options.start_time
+        # the states saved and not yet freed: while there are any, a step tells the FMUs that
+        # their state may be set back before it (noSetFMUStatePriorToCurrentPoint false)
+        self._saved: weakref.WeakSet[MasterState] = weakref.WeakSet()
 
     def point(self, k: int) -> float:
         """Communication point k (:meth:`MasterOptions.point`)."""
@@ -506,14 +551,21 @@ class Master:
 
     def _call(self, name: str, what: str, fn, *args):
         s = self.slaves[name]
-        t0 = time.perf_counter()
+        t0, since = time.perf_counter(), s.received
         try:
             return fn(*args)
         except FMICallException as err:
-            if err.status >= 3:  # fmi2Error, fmi2Fatal: the instance cannot go on
+            status = ""
+            if err.status == 5:  # fmi2Pending: an asynchronous doStep, which is not waited for
+                with contextlib.suppress(Exception):
+                    s.fmu.cancelStep()  # then fmi2Terminate and fmi2FreeInstance are allowed
+                status = " (fmi2Pending: this master does not run asynchronous steps)"
+            elif err.status in (2, 4):  # fmi2Discard, fmi2Fatal; fmi2Error is the usual
+                status = f" (fmi2{_STATUS[err.status].capitalize()})"
+            if err.status in (3, 4):  # fmi2Error, fmi2Fatal: the instance cannot go on
                 s.failed_status = max(s.failed_status or 0, err.status)
-            raise SimulationError(f"{name}: {what} failed at t = {self.time:.3f} s: "
-                                  f"{s.last_error()}") from None
+            raise SimulationError(f"{name}: {what} failed{status} at t = {self.time:.3f} s: "
+                                  f"{s.last_error(since)}") from None
         finally:
             s.wall += time.perf_counter() - t0
 
@@ -563,6 +615,7 @@ class Master:
                 self._call(n, "initial inputs", self._feed, n)
                 self._call(n, "initial outputs", self._collect, n)
             change = np.abs(self.values - before) / np.maximum(1.0, np.abs(self.values))
+            change[np.isnan(self.values) & np.isnan(before)] = 0.0  # not yet computed: no change
             if float(change.max(initial=0.0)) <= opt.init_tolerance:
                 break
         else:
@@ -577,20 +630,24 @@ class Master:
         return sweep
 
     def step(self) -> None:
-        """Advance every FMU from communication point k to k + 1 (see :meth:`point`)."""
+        """Advance every FMU from communication point k to k + 1 (see :meth:`point`), by the
+        step size itself, bit for bit (an FMU that cannot vary its step counts on it), but
+        for a shorter last step, end - t exactly (so t + h is the stop time: Sterbenz)."""
+        opt = self.options
         t, end = self.point(self.k), self.point(self.k + 1)
-        h = end - t  # exact for the last step too, so t + h is the stop time (Sterbenz)
-        if self.options.algorithm == "gauss-seidel":
+        h = opt.step if self.k + 1 < self.n_steps or opt.uniform else end - t
+        final = not self._saved  # no saved state to go back to
+        if opt.algorithm == "gauss-seidel":
             for n in self.order:
                 s = self.slaves[n]
                 self._call(n, "fmi2SetReal", self._feed, n)
-                self._call(n, "doStep", s.fmu.doStep, t, h)
+                self._call(n, "doStep", s.fmu.doStep, t, h, final)
                 self._call(n, "fmi2GetReal", self._collect, n)
         else:
             for n in self.order:
                 self._call(n, "fmi2SetReal", self._feed, n)
             for n in self.order:
-                self._call(n, "doStep", self.slaves[n].fmu.doStep, t, h)
+                self._call(n, "doStep", self.slaves[n].fmu.doStep, t, h, final)
             for n in self.order:
                 self._call(n, "fmi2GetReal", self._collect, n)
         self.k += 1
@@ -614,7 +671,9 @@ class Master:
             self.free_state(MasterState(self.k, self.time, self.values, {}, states))
             raise
         routes = {n: (r.held.copy(), r.once.copy()) for n, r in self.routes.items()}
-        return MasterState(self.k, self.time, self.values.copy(), routes, states)
+        state = MasterState(self.k, self.time, self.values.copy(), routes, states)
+        self._saved.add(state)
+        return state
 
     def restore_state(self, state: MasterState) -> None:
         """Go back (or forward) to a state saved by :meth:`save_state` of this master; the
@@ -629,6 +688,7 @@ class Master:
 
     def free_state(self, state: MasterState) -> None:
         """fmi2FreeFMUstate for every FMU state in ``state`` (safe to call more than once)."""
+        self._saved.discard(state)
         while state.fmus:
             n, fmu_state = state.fmus.popitem()
             s = self.slaves[n]

@@ -778,6 +778,8 @@ class _Run:
             "options": {k: v for k, v in asdict(opt).items() if v not in (None, [], ())},
             "init_wall_time_s": init_wall,
             "fmu_wall_time_s": {n: s.wall for n, s in slaves.items()},
+            "fmu_warnings": {n: {"count": s.warnings, "first": s.first_warning}
+                             for n, s in slaves.items() if s.warnings},
         }
         if branched_from is not None:
             summary["branched_from_s"] = branched_from
@@ -817,7 +819,7 @@ class _Run:
         recorder.start(master.columns, self.mopt.start_time, self.mopt.stop_time)
         recorder.extend(trunk, k + 1)
         for s in self.slaves.values():
-            s.wall = 0.0
+            s.wall, s.warnings, s.first_warning = 0.0, 0, None  # the branch's own from here
         status, error = _advance(master, runner, [recorder], self.stop, self.alt)
         try:
             return replace(self, opt=opt).result(status, error, recorder, runner, fault, wall0,

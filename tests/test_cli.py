@@ -355,14 +355,15 @@ def test_a_file_that_is_not_an_fmu_is_named(built, tmp_path):
 
 
 def test_a_failing_fmu_is_reported_in_one_line_and_summary(built, tmp_path):
-    """An FMU error names the component, the FMI call and the FMU's own message (exit 1), and
-    the run folder says status failed."""
+    """An FMU error names the component, the FMI call, the status it returned (pythonfmu turns
+    an exception into fmi2Fatal) and the FMU's own message (exit 1), and the run folder says
+    status failed."""
     out = cli("run", "--stop-time", "1", "--out", str(tmp_path / "r"), "--set",
               "aircraft.aero_data=missing.json")
     assert out.returncode == 1
     line = out.stderr.strip()
     assert "\n" not in line
-    assert line.endswith("aircraft: enterInitializationMode failed at t = 0.000 s: "
+    assert line.endswith("aircraft: enterInitializationMode failed (fmi2Fatal) at t = 0.000 s: "
                          "aero_data = 'missing.json': no such file (an absolute path, or one of "
                          "the FMU's data files: aero_default.json)"), line
     assert json.loads((tmp_path / "r" / "summary.json").read_text())["status"] == "failed"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import shutil
 from pathlib import Path
@@ -210,11 +211,152 @@ def test_a_failed_instantiation_names_the_component_and_the_fmus_message(lag_sys
         raise Exception("Failed to instantiate model")
 
     sl.fmu.instantiate = refuse
-    with pytest.raises(SimulationError, match=r"^A: fmi2Instantiate failed: \[ERROR\] licence "
-                       "server not reachable$"):
+    with pytest.raises(SimulationError, match=r"^A: fmi2Instantiate failed: licence server not "
+                       "reachable$"):
         sl.instantiate()
     sl.close()
     structure.close()
+
+
+@pytest.mark.parametrize("status, says", [
+    (2, "A: doStep failed (fmi2Discard) at t = 0.300 s: step rejected: Newton iteration failed"),
+    (3, "A: doStep failed at t = 0.300 s: step rejected: Newton iteration failed"),
+    (5, "A: doStep failed (fmi2Pending: this master does not run asynchronous steps) at "
+        "t = 0.300 s: step rejected: Newton iteration failed"),
+])
+def test_a_failed_step_is_named_by_what_the_fmu_logged_during_it(lag_system, status, says):
+    """The error of a failed doStep carries the message the FMU logged during that call, not a
+    warning it logged earlier, and the returned status unless it is fmi2Error. After
+    fmi2Discard, or fmi2Pending (the step cancelled with fmi2CancelStep, as only fmi2GetStatus
+    and fmi2CancelStep may follow it), the FMU is still terminated and freed (FMI 2.0, 4.2.2)."""
+    from fmpy.fmi1 import FMICallException
+
+    structure = ssp.read(lag_system)
+    slaves = {n: Slave(n, c.path) for n, c in structure.components.items()}
+    master = Master(structure, slaves, MasterOptions(step=0.1, stop_time=1.0))
+    a, calls = slaves["A"], []
+    try:
+        master.initialize({n: {k: p.value for k, p in c.parameters.items()}
+                           for n, c in structure.components.items()})
+        a.receive(1, "input u near its limit")
+        real_step = a.fmu.doStep
+
+        def do_step(t, h, final=True):
+            if master.k == 3:
+                a.receive(status if status != 5 else 3,
+                          "step rejected: Newton iteration failed")
+                raise FMICallException("fmi2DoStep", status)
+            return real_step(t, h, final)
+
+        a.fmu.doStep, a.fmu.cancelStep = do_step, lambda: calls.append("cancel")
+        real_terminate = a.fmu.terminate
+        a.fmu.terminate = lambda: (calls.append("terminate"), real_terminate())
+        with pytest.raises(SimulationError) as err:
+            for _ in range(5):
+                master.step()
+        assert str(err.value) == says
+    finally:
+        master.close()
+        structure.close()
+    assert calls == {2: ["terminate"], 3: [], 5: ["cancel", "terminate"]}[status]
+
+
+def test_the_log_of_an_fmu_is_bounded_and_its_warnings_counted(lag_system):
+    """An FMU that logs at every step keeps the last MESSAGES_KEPT messages in memory, counts
+    them all, and counts its warnings with the first one's text."""
+    from orchestrator.master import MESSAGES_KEPT
+
+    structure = ssp.read(lag_system)
+    sl = Slave("A", structure.components["A"].path)
+    try:
+        for k in range(5 * MESSAGES_KEPT):
+            sl.receive(1 if k % 2 else 0, f"message {k}\nsecond line {k}")
+        assert len(sl.messages) == MESSAGES_KEPT and sl.received == 5 * MESSAGES_KEPT
+        assert sl.warnings == 5 * MESSAGES_KEPT // 2 and sl.first_warning == "second line 1"
+        assert sl.last_error() == f"second line {5 * MESSAGES_KEPT - 1}"  # the last warning
+    finally:
+        sl.close()
+        structure.close()
+
+
+def test_an_fmus_warnings_reach_the_user(lag_system, tmp_path):
+    """FMI 2.0 (2.1.3): the master is expected to show an fmi2Warning's message to the user.
+    B warns at each step its input exceeds u_limit: the run completes, says so on stderr with
+    the count and the first message, and keeps both in summary.json."""
+    import json
+    import subprocess
+    import sys
+
+    out = tmp_path / "r"
+    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", str(lag_system),
+                           "--stop-time", "1", "--step", "0.1", "--set", "B.u_limit=0.5",
+                           "--quiet", "--no-plots", "--out", str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    r = np.genfromtxt(out / "results.csv", delimiter=",", names=True)
+    # B's input over each step is A's output: after A's step when Gauss-Seidel steps A first
+    u = r["Ay"][1:] if summary["order"][0] == "A" else r["Ay"][:-1]
+    warned = np.flatnonzero(np.abs(u) > 0.5)
+    first = f"input u = {u[warned[0]]:.3g} beyond u_limit at t = {r['time'][warned[0]]:.3g} s"
+    assert summary["fmu_warnings"] == {"B": {"count": len(warned), "first": first}}
+    assert 0 < len(warned) < len(u)
+    assert proc.stderr.strip() == (f"awes-cosim: warning: B logged {len(warned)} warnings (the "
+                                   f"first: {first})")
+
+
+def test_every_step_is_the_step_size_and_says_whether_a_state_may_come_back(built):
+    """doStep gets the step size itself, bit for bit, at every point (0.1 s steps to 0.7 s:
+    the differences of the points k h are not all 0.1), and noSetFMUStatePriorToCurrentPoint
+    true unless a saved state may still be restored (FMI 2.0, 4.2.2): false from a save until
+    it is freed."""
+    with open_system(fault="none", stop_time=0.7, step=0.01) as (master, params):
+        master.initialize(params)
+        calls = []
+        for name, s in master.slaves.items():
+            def do_step(t, h, final, real=s.fmu.doStep, name=name):
+                calls.append((master.k, name, h, final))
+                return real(t, h, final)
+
+            s.fmu.doStep = do_step
+        points = [master.point(k) for k in range(master.n_steps + 1)]
+        assert len({b - a for a, b in itertools.pairwise(points)}) > 1  # why h is not end - t
+        for _ in range(20):
+            master.step()
+        saved = master.save_state()
+        for _ in range(20):
+            master.step()
+        master.free_state(saved)
+        while master.k < master.n_steps:
+            master.step()
+    assert len(calls) == 70 * len(master.slaves)
+    assert {h for _, _, h, _ in calls} == {0.01}
+    assert all(final == (not 20 <= k < 40) for k, _, _, final in calls)
+
+
+def test_an_output_not_a_number_until_initialization_ends_does_not_stall_it(lag_system):
+    """An output an FMU leaves NaN in Initialization Mode (as some tools do until
+    fmi2ExitInitializationMode) is no change from sweep to sweep: the fixed point converges
+    in as many sweeps as without it, and the output takes its value after initialization."""
+    structure = ssp.read(lag_system)
+    slaves = {n: Slave(n, c.path) for n, c in structure.components.items()}
+    master = Master(structure, slaves, MasterOptions(step=0.1, stop_time=1.0))
+    params = {n: {k: p.value for k, p in c.parameters.items()}
+              for n, c in structure.components.items()}
+    try:
+        b, real_get = slaves["B"], slaves["B"].get_outputs
+
+        def get_outputs():
+            real_get()
+            if not b.initialized:
+                b.out_values[:] = np.nan
+
+        b.get_outputs = get_outputs
+        sweeps = master.initialize(params)
+        assert sweeps <= 3 and master.values[master.columns.index("B.y")] == 0.0
+    finally:
+        master.close()
+        structure.close()
 
 
 def test_declared_feedthrough_orders_the_sweep_and_a_true_loop_is_refused(lag_system):
@@ -327,6 +469,50 @@ def test_a_saved_state_replays_the_closed_loop_bit_for_bit(built):
     rudder = master.columns.index("aircraft.rudder")
     assert np.abs(first[-1] - healthy[-1]).max() > 0.0
     assert not np.array_equal(first[:, rudder], healthy[:, rudder])
+
+
+SOURCE = """from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+
+
+class Source(Fmi2Slave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.y = {value}
+        self.register_variable(Real("y", causality=Fmi2Causality.output))
+
+    def do_step(self, current_time, step_size):
+        return True
+"""
+
+
+def test_two_vendors_scripts_of_one_name_each_run_their_own_code(tmp_path):
+    """Two plain pythonfmu FMUs, each from a script model.py with a class Source (y = 1 and
+    y = 42): pythonfmu's wrapper imports the entry module by name, yet in one system, and in a
+    later run in the same process, each runs its own code."""
+    import subprocess
+    import sys
+
+    components = []
+    for name, value in (("one", 1.0), ("answer", 42.0)):
+        script = tmp_path / name / "model.py"
+        script.parent.mkdir()
+        script.write_text(SOURCE.format(value=value))
+        subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d",
+                        str(tmp_path / "resources")], check=True, capture_output=True)
+        (tmp_path / "resources" / "Source.fmu").rename(tmp_path / "resources" / f"{name}.fmu")
+        components.append(
+            f'<ssd:Component name="{name}" source="resources/{name}.fmu"><ssd:Connectors>'
+            '<ssd:Connector name="y" kind="output"><ssc:Real/></ssd:Connector>'
+            "</ssd:Connectors></ssd:Component>")
+    text = (FIXTURES / "two_lags.ssd").read_text()
+    head = text[:text.index("<ssd:Elements>") + len("<ssd:Elements>")]
+    for names in (("one", "answer"), ("answer",)):
+        ssd = tmp_path / f"{'_'.join(names)}.ssd"
+        ssd.write_text(head + "".join(c for c in components if any(f'"{n}"' in c for n in names))
+                       + "</ssd:Elements></ssd:System></ssd:SystemStructureDescription>")
+        r = run(ssd, "gauss-seidel", 0.1, stop=0.2)
+        assert {n: r[f"{n}.y"].tolist() for n in names} == {
+            n: [{"one": 1.0, "answer": 42.0}[n]] * 3 for n in names}
 
 
 def test_a_state_is_refused_for_an_fmu_that_cannot_save_one(lag_system):
