@@ -115,6 +115,58 @@ def test_hold_event_overrides_a_connected_input(lag_system):
     assert np.allclose(r["B.y"][tail], expected, rtol=1e-9, atol=1e-12)
 
 
+def test_a_set_on_a_connected_input_acts_for_one_step_only(lag_system):
+    """'set' on a connected input (B.u = 0 at 1 s) overrides the connection for the step from
+    1 s alone: over it B decays freely, over the next it is driven by A again (Gauss-Seidel: A
+    steps first, so B's input is A's output at the end of that step)."""
+    r = run(lag_system, "gauss-seidel", 0.01, events=[scenario.Event(1.0, "B", "u", "set", 0.0)])
+    i = int(np.searchsorted(r["time"], 1.0 - 1e-9))
+    b = math.exp(-3.0 * 0.01)
+    assert r["B.y"][i + 1] == pytest.approx(b * r["B.y"][i], rel=1e-12)
+    assert r["B.y"][i + 2] == pytest.approx(b * r["B.y"][i + 1] + (1 - b) * -0.5
+                                            * r["A.y"][i + 2], rel=1e-12)
+
+
+def test_events_act_in_time_order_whatever_order_they_are_given_in(lag_system):
+    """A release at 1 s listed before the hold at 0.5 s it ends: B is held at 0 from 0.5 s to
+    1 s (free decay) and driven by A again after."""
+    events = [scenario.Event(1.0, "B", "u", "release", None),
+              scenario.Event(0.5, "B", "u", "hold", 0.0)]
+    r = run(lag_system, "gauss-seidel", 0.01, events=events)
+    t = r["time"]
+    i0, i1 = (int(np.searchsorted(t, x - 1e-9)) for x in (0.5, 1.0))
+    held = np.arange(i0, i1 + 1)
+    assert np.allclose(r["B.y"][held], r["B.y"][i0] * np.exp(-3.0 * (t[held] - t[i0])),
+                       rtol=1e-9, atol=1e-12)
+    b = math.exp(-3.0 * 0.01)
+    assert r["B.y"][i1 + 1] == pytest.approx(b * r["B.y"][i1] + (1 - b) * -0.5
+                                             * r["A.y"][i1 + 1], rel=1e-12)
+
+
+def test_a_hold_on_an_unconnected_input_or_parameter_is_a_set(lag_system):
+    """'hold' needs a connection to override; on a tunable parameter or an unconnected input
+    it is a 'set' (the value stays, as nothing else sets it), and a fixed parameter cannot be
+    changed during a run at all."""
+    structure = ssp.read(lag_system)
+    slaves = {n: Slave(n, c.path) for n, c in structure.components.items()}
+    master = Master(structure, slaves, MasterOptions(step=0.1, stop_time=1.0))
+    try:
+        a = slaves["A"].variables["a"]
+        for variability in ("tunable", "fixed"):
+            a.variability = variability  # the lag's parameters are fixed; as if tunable
+            events = [scenario.Event(0.5, "A", "a", "hold", 2.0)]
+            if variability == "fixed":
+                with pytest.raises(scenario.ScenarioError, match=r"A\.a: is fixed parameter; "
+                                   "only inputs and tunable parameters change during a run"):
+                    scenario.ScenarioRunner(events, master, structure.units)
+            else:
+                runner = scenario.ScenarioRunner(events, master, structure.units)
+                assert [e.action for e in runner.events] == ["set"]
+    finally:
+        master.close()
+        structure.close()
+
+
 def test_events_on_outputs_and_unknown_variables_are_refused(lag_system):
     """A scenario may only change inputs and tunable parameters, and names must exist."""
     with pytest.raises(scenario.ScenarioError, match=r"A\.y.*only inputs"):
@@ -150,11 +202,19 @@ def test_a_stop_time_off_the_step_grid_ends_with_a_shorter_step(lag_system):
     b = math.exp(-3.0 * 0.2)
     assert r["A.y"][-1] == pytest.approx(x_end, rel=1e-12)
     assert r["B.y"][-1] == pytest.approx(b * z + (1 - b) * -1.5 / 3.0 * x_end, rel=1e-12)
+    j = run(lag_system, "jacobi", 0.3, stop=2.0)  # both from the 1.8 s values, 0.2 s on
+    x, z = j["A.y"][-2], j["B.y"][-2]
+    assert j["time"][-1] == 2.0
+    assert j["A.y"][-1] == pytest.approx(a * x + (1 - a) * 0.8 * z, rel=1e-12)
+    assert j["B.y"][-1] == pytest.approx(b * z + (1 - b) * -0.5 * x, rel=1e-12)
     long = run(lag_system, "gauss-seidel", 0.01, stop=100.0)
     assert long["time"][-1] == 100.0 and len(long["time"]) == 10001
     # a stop time just past a grid point: one more, tiny step, not a stretched last one
     assert run(lag_system, "gauss-seidel", 0.1, stop=0.2 + 1e-8)["time"].tolist() == [
         0.0, 0.1, 0.2, 0.2 + 1e-8]
+    # and one a rounding error past it (0.07 / 0.01 = 7.000000000000001) is on it: 7 steps
+    grid = MasterOptions(step=0.01, stop_time=0.07)
+    assert 0.07 / 0.01 > 7 and grid.n_steps == 7 and grid.uniform and grid.point(7) == 0.07
 
 
 @pytest.mark.parametrize("stage, status, expected", [
@@ -513,6 +573,64 @@ def test_two_vendors_scripts_of_one_name_each_run_their_own_code(tmp_path):
         r = run(ssd, "gauss-seidel", 0.1, stop=0.2)
         assert {n: r[f"{n}.y"].tolist() for n in names} == {
             n: [{"one": 1.0, "answer": 42.0}[n]] * 3 for n in names}
+
+
+def test_a_saved_state_holds_the_overrides_of_its_point(built):
+    """The master's part of a state: an input held after the save is not held once the state
+    is restored, and a one-step override pending at the save acts again after each restore;
+    so the same steps from the state give the same values, bit for bit."""
+    with open_system(fault="none", stop_time=0.5) as (master, params):
+        master.initialize(params)
+        for _ in range(5):
+            master.step()
+
+        def steps(n: int) -> np.ndarray:
+            rows = []
+            for _ in range(n):
+                master.step()
+                rows.append(master.values.copy())
+            return np.array(rows)
+
+        saved = master.save_state()
+        master.hold("aircraft", "wind_x", 5.0)
+        held = steps(5)
+        master.restore_state(saved)
+        assert np.isnan(master.routes["aircraft"].held).all()
+        plain = steps(5)
+        master.restore_state(saved)
+        assert np.array_equal(steps(5), plain) and not np.array_equal(held, plain)
+        master.free_state(saved)
+
+        master.override_once("aircraft", "wind_x", 5.0)
+        saved = master.save_state()
+        first = steps(3)
+        master.restore_state(saved)
+        again = steps(3)
+        master.free_state(saved)
+    assert np.array_equal(first, again)
+
+
+def test_saved_states_are_freed_after_an_fmi2error(built):
+    """After fmi2Error an FMU may still be set to, or freed of, a state it gave (FMI 2.0,
+    2.1.3: only fmi2Fatal forbids every further call): free_state frees every FMU's state."""
+    from fmpy.fmi1 import FMICallException
+
+    with open_system(fault="none", stop_time=0.5) as (master, params):
+        master.initialize(params)
+        saved = master.save_state()
+        freed = []
+        for name, s in master.slaves.items():
+            real = s.fmu.freeFMUstate
+            s.fmu.freeFMUstate = lambda state, name=name, real=real: (freed.append(name),
+                                                                       real(state))
+
+        def fail():
+            raise FMICallException("fmi2DoStep", 3)
+
+        with pytest.raises(SimulationError, match="winch: doStep failed"):
+            master._call("winch", "doStep", fail)
+        master.free_state(saved)
+    assert sorted(freed) == sorted(master.slaves)
 
 
 def test_a_state_is_refused_for_an_fmu_that_cannot_save_one(lag_system):

@@ -309,6 +309,57 @@ def test_a_binding_prefix_is_prepended_to_the_parameter_names(tmp_path, built):
     assert values[0] and values[1] == values[0]
 
 
+def test_a_system_level_value_overrides_the_components_own(tmp_path, built):
+    """The system's binding is the outer one: a value it gives winch.tau (an inline set with
+    prefix "winch.") replaces the one of the winch's own winch.ssv; the others stay."""
+    inline = ('<ssd:ParameterBindings><ssd:ParameterBinding prefix="winch."><ssd:ParameterValues>'
+              '<ssv:ParameterSet version="1.0" name="outer"><ssv:Parameters>'
+              '<ssv:Parameter name="tau"><ssv:Real value="0.7"/></ssv:Parameter>'
+              '</ssv:Parameters></ssv:ParameterSet></ssd:ParameterValues>'
+              '</ssd:ParameterBinding></ssd:ParameterBindings>')
+    path = _mutated(tmp_path, lambda t: t.replace(
+        '<ssd:System name="awes">\n', f'<ssd:System name="awes">\n    {inline}\n', 1))
+    with ssp.read(SSP_SOURCE / "SystemStructure.ssd", fmu_dirs=[BUILD_DIR / "fmus"]) as s:
+        own = {k: p.value for k, p in s.components["winch"].parameters.items()}
+    with ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"]) as s:
+        outer = {k: p.value for k, p in s.components["winch"].parameters.items()}
+    assert own["tau"] != 0.7 and outer == {**own, "tau": 0.7}
+
+
+@pytest.mark.parametrize("raw, value", [("true", True), ("1", True), ("false", False),
+                                        ("0", False)])
+def test_a_boolean_parameter_value_may_be_written_as_a_number(tmp_path, built, raw, value):
+    """XML Schema's boolean (SSP 1.0 ssv:Boolean) is true, false, 1 or 0."""
+    ssv = '<ssv:Parameter name="aftc_enabled"><ssv:Boolean value="{}"/></ssv:Parameter>'
+    path = _mutated(tmp_path, lambda t: t)
+    file = path.parent / "parameters" / "controller.ssv"
+    text = re.sub(r'<ssv:Parameter name="aftc_enabled">.*?</ssv:Parameter>', ssv.format(raw),
+                  file.read_text(), flags=re.S)
+    assert ssv.format(raw) in text
+    file.write_text(text)
+    with ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"]) as s:
+        assert s.components["controller"].parameters["aftc_enabled"].value is value
+
+
+def test_a_stop_time_equal_to_the_start_time_is_refused(tmp_path, built):
+    """A DefaultExperiment that ends where it starts has nothing to run: file, line, both."""
+    path = _mutated(tmp_path, lambda t: t.replace('startTime="0" stopTime="70"',
+                                                  'startTime="70" stopTime="70"'))
+    with pytest.raises(ssp.SystemStructureError, match=r"SystemStructure\.ssd:\d+: "
+                       r"DefaultExperiment stopTime 70 is not after startTime 70$"):
+        ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"])
+
+
+@pytest.mark.parametrize("value, src, dst, converted", [
+    (20.0, "degC", "K", 293.15), (300.0, "K", "degC", 26.85), (1.0, "rad", "deg", 57.2957795),
+    (-90.0, "deg", "rad", -math.pi / 2)])
+def test_a_value_with_a_unit_is_converted_through_si(value, src, dst, converted):
+    """ssp.convert (values of parameters and scenario events given in another unit): SI =
+    factor x + offset of the source unit, then back through the target's factor and offset."""
+    _, _, units = _connection_between("rad", "deg", 1.0, 0.0)
+    assert ssp.convert(value, src, dst, units, "test") == pytest.approx(converted, rel=1e-9)
+
+
 def test_a_value_bound_to_a_connected_input_is_refused(tmp_path, built):
     """A parameter set that gives a connected input a value names its file, line and source."""
     path = _mutated(tmp_path, lambda t: t)
