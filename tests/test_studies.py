@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import json
+import math
 import os
 import subprocess
 import sys
@@ -353,6 +354,89 @@ def test_a_row_of_a_system_without_aftc_replays_with_aftc_on(monkeypatch, built)
     assert r.summary["aftc_enabled"] is True
     row["aftc_forced"] = False  # a system with AFTC on: the command does not set it
     assert "aftc_enabled" not in campaign.replay_commands(row, 45.0, "out")[1]
+
+
+def test_a_fault_run_whose_flag_rose_before_the_fault_is_not_detected(monkeypatch):
+    """A fault run that raised its flag at 36 s, before the fault (a false alarm: a detection
+    time but no delay), gives the row detected False and no delay; one flagged after the fault
+    gives detected True and its delay."""
+    from orchestrator import campaign
+
+    ref = _looping_columns()
+
+    def stub(flag_time, delay):
+        def run_one(archive, options, columns, branches=None):
+            if options["fault"] == "none":
+                return {"summary": {"status": "completed", "error": None, "loop_period_s": 6.3,
+                                    "false_alarm": False, "aftc_enabled": True},
+                        "columns": ref, "branches": []}
+            return {"summary": {"status": "completed", "error": None, "false_alarm": delay is None,
+                                "fault_detected_time_s": flag_time, "detection_delay_s": delay,
+                                "min_altitude_after_fault_m": 50.0}, "columns": ref}
+        return run_one
+
+    monkeypatch.setattr(campaign, "run_one", stub(36.0, None))
+    row = campaign.pair_task(b"", 0, draw(1, 0, 8.0, 14.0), 45.0, 35.0, False)
+    assert row["status"] == "completed" and row["fault_time_s"] > 35.0
+    assert row["detected"] is False and row["detection_delay_s"] is None
+    monkeypatch.setattr(campaign, "run_one", stub(row["fault_time_s"] + 0.5, 0.5))
+    row = campaign.pair_task(b"", 0, draw(1, 0, 8.0, 14.0), 45.0, 35.0, False)
+    assert row["detected"] is True and row["detection_delay_s"] == 0.5
+
+
+def _first_sample_after(crossing: float) -> float:
+    """The first sample of _looping_columns (every 0.01 s) at or after a time."""
+    return math.ceil(crossing * 100.0 - 1e-9) / 100.0
+
+
+def test_the_fault_phase_time_is_the_first_sample_past_the_crossing():
+    """phase_time on a loop of 1 rad/s: the 90 deg crossings are at pi/2 + 2 pi k s; the first
+    after 35 s is at 12.5 pi s (39.27 s), and the time is the first sample at or after it; a
+    phase of 200 deg after 30 s is crossed at 200 deg + 10 pi (34.91 s)."""
+    from orchestrator.campaign import phase_time
+
+    ref = _looping_columns()
+    assert phase_time(ref, 90.0, 35.0) == pytest.approx(
+        _first_sample_after(12.5 * math.pi), abs=1e-9)
+    assert phase_time(ref, 200.0, 30.0) == pytest.approx(
+        _first_sample_after(math.radians(200.0) + 10.0 * math.pi), abs=1e-9)
+    assert phase_time(ref, 90.0, 44.0) is None  # the next crossing is after the run's end
+
+
+def test_the_fault_position_is_the_nearest_point_across_zero_degrees():
+    """nearest_position: 350 and 10 deg are both next to the top (0 deg), 100 deg to the
+    descending point, 190 deg to the bottom, 280 deg to the ascending one."""
+    from orchestrator.campaign import nearest_position
+
+    assert [nearest_position(p) for p in (350.0, 10.0, 0.0, 359.9)] == ["top"] * 4
+    assert [nearest_position(p) for p in (100.0, 190.0, 280.0)] == [
+        "descending", "bottom", "ascending"]
+
+
+def test_the_fault_phase_is_drawn_around_the_whole_loop():
+    """The drawn fault phase covers 0..360 deg: over 200 rows it comes within 20 deg of both
+    ends, and stays within them."""
+    phases = [draw(5, i, 8.0, 14.0)["fault_phase_deg"] for i in range(200)]
+    assert min(phases) < 20.0 and max(phases) > 340.0
+    assert all(0.0 <= p <= 360.0 for p in phases)
+
+
+def test_the_paper_fault_points_on_a_known_loop():
+    """fault_points on a loop of 1 rad/s: bottom crossings at pi + 2 pi k s, the one nearest 35 s
+    is 11 pi (34.56 s, not the first at 3.14 s, nor 28.27 s); then the ascending point at 11.5 pi,
+    the top at 12 pi and the descending point at 12.5 pi, each the first sample past its
+    crossing. With near 20 s the bottom is the first one not before 25 s (9 pi)."""
+    from orchestrator.paper import fault_points
+
+    ref = _looping_columns()
+    expected = {name: _first_sample_after(k * math.pi) for name, k in (
+        ("bottom", 11.0), ("ascending", 11.5), ("top", 12.0), ("descending", 12.5))}
+    points = fault_points(ref)
+    assert list(points) == list(expected)
+    assert points == pytest.approx(expected, abs=1e-9)
+    early = fault_points(ref, near=20.0)
+    assert early == pytest.approx({name: _first_sample_after(k * math.pi) for name, k in (
+        ("bottom", 9.0), ("ascending", 9.5), ("top", 10.0), ("descending", 10.5))}, abs=1e-9)
 
 
 def test_local_workers_leave_ctrl_c_to_the_study():

@@ -1,11 +1,17 @@
-"""Distance to a reference trajectory: analytic cases for the split into radial and cross parts."""
+"""Distance to a reference trajectory: analytic cases for the split into radial and cross parts;
+the figures of merit of a run (summarize) on synthetic columns."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from orchestrator.summary import deviation_from_reference, distance_to_reference
+from orchestrator.summary import (
+    AWES_COLUMNS,
+    deviation_from_reference,
+    distance_to_reference,
+    summarize,
+)
 
 
 def _track(t: np.ndarray, xyz: np.ndarray) -> np.ndarray:
@@ -66,3 +72,75 @@ def test_a_run_that_ended_is_held_at_its_last_position():
     np.testing.assert_allclose(d["distance"], held, atol=1e-9)
     with pytest.raises(ValueError, match="starts after"):
         deviation_from_reference(_track(t[t > 1.0], ref[t > 1.0]), _track(t, ref), 0.0, 12.0)
+
+
+def _awes_run(t: np.ndarray, **columns: np.ndarray) -> np.ndarray:
+    """Recorded results with every column summarize() needs (the four rotor speeds too): the
+    given ones, the others 0 (fault_time -1, the controller's value before a flag)."""
+    names = dict.fromkeys([*AWES_COLUMNS, *(f"aircraft.rotor_{i}_speed" for i in range(1, 5))])
+    out = np.zeros(len(t), dtype=[("time", float), *((c, float) for c in names)])
+    out["time"] = t
+    out["controller.fault_time"] = -1.0
+    for name, values in columns.items():
+        out[name] = values
+    return out
+
+
+def _looping_run() -> np.ndarray:
+    """60 s at 100 Hz of loops of 10 s period: the aircraft at 72 + 4 cos(wt) m from the axis
+    (set point 70), altitude 100 + 30 cos(wt) with a dip to about 31 m at 3 s (before the first
+    loop ends), tether force 700 + 100 sin(wt) N, reel-out speed 2 + sin(wt) m/s; the flag rises
+    at 40.5 s, the controller's fault_time saying 40.4567 s."""
+    t = np.arange(6001) / 100.0
+    wt = 2.0 * np.pi * t / 10.0
+    d = 72.0 + 4.0 * np.cos(wt)
+    flag = t >= 40.5
+    return _awes_run(
+        t, **{"controller.pos_L": d * np.cos(wt), "controller.pos_M": d * np.sin(wt),
+              "controller.distance": d,
+              "aircraft.z": -(100.0 + 30.0 * np.cos(wt) - 60.0 * np.exp(-((t - 3.0) / 0.3) ** 2)),
+              "tether.ground_force": 700.0 + 100.0 * np.sin(wt),
+              "winch.speed": 2.0 + np.sin(wt),
+              "controller.fault_detected": flag.astype(float),
+              "controller.fault_time": np.where(flag, 40.4567, -1.0)})
+
+
+def test_loop_radius_power_and_detection_figures_of_known_loops():
+    """Loops of 10 s period, fault at 40 s: the window runs from the first full loop (10 s) to
+    the fault, so 2 whole loops (29.99 s of turning) of period 10 s; mean radius 72 m and rms
+    error about the 70 m set point sqrt(2^2 + 4^2 / 2); the lowest altitude after the first
+    loop 70 m (the dip at 3 s only in the whole-run minimum); mean power mean(F v) =
+    700 * 2 + 100 / 2 W, not mean(F) mean(v) = 1400 W; detection at the controller's
+    fault_time 40.4567 s (not the 40.5 s sample), a delay of 0.4567 s."""
+    s = summarize(_looping_run(), radius=70.0, h_min=50.0, force_ref=700.0,
+                  fault={"time_s": 40.0})
+    assert s["loops_completed"] == 2
+    assert s["loop_period_s"] == pytest.approx(10.0, rel=1e-9)
+    assert s["mean_radius_m"] == pytest.approx(72.0, abs=2e-3)
+    assert s["radius_rms_error_m"] == pytest.approx(np.sqrt(4.0 + 8.0), abs=2e-3)
+    assert s["min_altitude_after_first_loop_m"] == pytest.approx(70.0, abs=1e-9)
+    dip = 100.0 + 30.0 * np.cos(0.6 * np.pi) - 60.0  # the altitude at 3 s
+    assert s["min_altitude_m"] <= dip + 1e-9
+    assert s["mean_ground_tether_force_N"] == pytest.approx(700.0, abs=0.1)
+    assert s["mean_reel_out_speed_mps"] == pytest.approx(2.0, abs=1e-3)
+    assert s["mean_mechanical_power_W"] == pytest.approx(1450.0, abs=0.1)
+    assert s["fault_detected_time_s"] == pytest.approx(40.4567, abs=1e-12)
+    assert s["detection_delay_s"] == pytest.approx(0.4567, abs=1e-12)
+    assert s["false_alarm"] is False
+    assert s["min_altitude_after_fault_m"] == pytest.approx(70.0, abs=1e-9)  # at 45 s and 55 s
+
+
+def test_the_fault_sample_itself_counts_for_detection_and_altitude():
+    """The lowest altitude after the fault includes the fault sample (altitude 50 + |t - 40| m:
+    50 m there, 50.01 m one sample on); a flag rising on the fault sample, with no fault_time
+    from the controller (-1), is a detection at 40 s with delay 0, not a false alarm."""
+    t = np.arange(6001) / 100.0
+    flag = t >= 40.0
+    s = summarize(_awes_run(t, **{"aircraft.z": -(50.0 + np.abs(t - 40.0)),
+                                  "controller.fault_detected": flag.astype(float)}),
+                  radius=70.0, h_min=50.0, force_ref=700.0, fault={"time_s": 40.0})
+    assert s["min_altitude_after_fault_m"] == pytest.approx(50.0, abs=1e-9)
+    assert s["min_altitude_m"] == pytest.approx(50.0, abs=1e-9)
+    assert s["fault_detected_time_s"] == 40.0
+    assert s["false_alarm"] is False and s["detection_delay_s"] == 0.0
+    assert s["loops_completed"] == 0 and s["min_altitude_after_first_loop_m"] is None
