@@ -135,18 +135,19 @@ def _guard_pythonfmu(slave: Slave) -> None:
     name = name_file.read_text().strip()
     module = _MODULES.get(str(resources))
     if module is None:
-        spec = importlib.util.spec_from_file_location(name, resources / f"{name}.py")
-        if spec is None or spec.loader is None:
-            return  # not a script pythonfmu wrote: left to the wrapper
-        module = importlib.util.module_from_spec(spec)
         if str(resources) not in sys.path:
             sys.path.append(str(resources))  # the script's own imports (pythonfmu among them)
-        sys.modules[name] = module
-        try:
-            spec.loader.exec_module(module)
-        except BaseException:
-            del sys.modules[name]
-            raise
+        spec = importlib.util.spec_from_file_location(name, resources / f"{name}.py")
+        if spec is None or spec.loader is None or not Path(spec.origin or "").is_file():
+            module = importlib.import_module(name)  # not a script file: by name, as the wrapper
+        else:
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[name] = module
+            try:
+                spec.loader.exec_module(module)
+            except BaseException:
+                del sys.modules[name]
+                raise
         _MODULES[str(resources)] = module
     sys.modules[name] = module
     _KEPT_NAMESPACES.append(vars(module))  # the reference this instance will release
