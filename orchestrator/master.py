@@ -14,7 +14,9 @@ connections and direct dependencies is an algebraic loop and is refused. An outp
 dependency list (FMI: "depends on every known") is not taken as feedthrough: co-simulation FMUs
 rarely declare it, and taking it would make every feedback loop an algebraic loop. Jacobi steps
 every FMU from the values at the start of the step. Communication points are start + k h, the
-last one the stop time itself (a shorter last step when the stop time is off the grid).
+last one the stop time itself; every doStep is given h itself, bit for bit, except a shorter last
+step when the stop time is off the grid (refused for an FMU that cannot vary its step), and
+noSetFMUStatePriorToCurrentPoint is false only while a saved state may be restored.
 
 Initialization: all FMUs enter initialization mode; connected values are propagated in the
 stepping order until no output changes by more than ``init_tolerance`` (relative to its size, at
