@@ -19,7 +19,7 @@ from fmus.aircraft.model import (
 )
 from fmus.common import quaternion as quat
 from fmus.common.aero import DATA_DIR, AeroData, AeroDataError
-from fmus.common.aero_derivation import derive
+from fmus.common.aero_derivation import derive, moments_to_body, rates_to_body
 from fmus.common.atmosphere import density
 from fmus.common.rigid_body import angular_acceleration, gravity_body, inertia_constants
 from fmus.common.rotor import (
@@ -209,10 +209,50 @@ def test_steady_glide_at_trim_balances_forces_and_moments(aero):
     assert climb == pytest.approx(math.sin(gamma), abs=1e-3)
 
 
-def test_data_file_is_what_the_documented_derivation_gives():
-    """fmus/common/data/aero_default.json equals aero_derivation.derive() (provenance)."""
-    committed = json.loads((DATA_DIR / "aero_default.json").read_text())
-    assert committed == json.loads(json.dumps(derive()))
+@pytest.mark.parametrize("name, body_axes", [("aero_default.json", False),
+                                             ("aero_body_axes.json", True)])
+def test_data_file_is_what_the_documented_derivation_gives(name, body_axes):
+    """fmus/common/data/aero_default.json and aero_body_axes.json equal
+    aero_derivation.derive() without and with the turn into body axes (provenance)."""
+    committed = json.loads((DATA_DIR / name).read_text())
+    assert committed == json.loads(json.dumps(derive(body_axes=body_axes)))
+
+
+def test_the_body_axis_set_differs_where_the_wing_terms_are_turned():
+    """At trim (7.5 deg) the body-axis set has C_lr about 0.16 and C_np about -0.22 where the
+    default has the stability-axis 0.26 and -0.12 (aero_default.md); the fin-only and
+    longitudinal derivatives are the same in both."""
+    default, body = derive(), derive(body_axes=True)
+    i = default["alpha_deg"].index(7.5)
+    assert default["derivatives"]["Cl_r"][i] == pytest.approx(0.262, abs=2e-3)
+    assert body["derivatives"]["Cl_r"][i] == pytest.approx(0.163, abs=2e-3)
+    assert default["derivatives"]["Cn_p"][i] == pytest.approx(-0.123, abs=2e-3)
+    assert body["derivatives"]["Cn_p"][i] == pytest.approx(-0.223, abs=2e-3)
+    for k in ("CL_de", "Cm_q", "CY_beta", "CY_dr", "Cl_dr", "Cn_dr"):
+        assert body["derivatives"][k] == default["derivatives"][k]
+    assert body["static"] == default["static"]
+
+
+def test_stability_axis_derivatives_are_turned_into_body_axes():
+    """The wing's lateral derivatives are stability-axis forms; eq (9) needs body axes. At
+    alpha, body rates (p, r) are stability rates (p cos a + r sin a, -p sin a + r cos a), and
+    stability moments (L, N) are body ones (L cos a - N sin a, L sin a + N cos a): a pure body
+    yaw rate rolls the stability axes by r sin a, so C_lr in body axes is C_lr,s cos^2 a +
+    C_lp,s sin a cos a + ... (E&R 4.9). The turn keeps the trace and the determinant (a
+    similarity) and is nothing at alpha 0."""
+    lp, lr, np_, nr = -0.78, 0.26, -0.13, -0.05
+    for a in (0.0, math.radians(7.5), math.radians(-20.0)):
+        c, s = math.cos(a), math.sin(a)
+        for p, r in ((1.0, 0.0), (0.0, 1.0), (0.3, -0.7)):
+            ps, rs = c * p + s * r, -s * p + c * r
+            ls, ns = lp * ps + lr * rs, np_ * ps + nr * rs
+            blp, blr, bnp, bnr = rates_to_body(a, lp, lr, np_, nr)
+            assert blp * p + blr * r == pytest.approx(c * ls - s * ns, abs=1e-12)
+            assert bnp * p + bnr * r == pytest.approx(s * ls + c * ns, abs=1e-12)
+        assert blp + bnr == pytest.approx(lp + nr, abs=1e-12)
+        assert blp * bnr - blr * bnp == pytest.approx(lp * nr - lr * np_, abs=1e-12)
+        assert moments_to_body(a, 0.3, 0.0) == pytest.approx((0.3 * c, 0.3 * s), abs=1e-12)
+    assert rates_to_body(0.0, lp, lr, np_, nr) == pytest.approx((lp, lr, np_, nr))
 
 
 def test_lift_curve_slope_stall_and_stability_derivatives(aero):

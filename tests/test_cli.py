@@ -365,7 +365,7 @@ def test_a_failing_fmu_is_reported_in_one_line_and_summary(built, tmp_path):
     assert "\n" not in line
     assert line.endswith("aircraft: enterInitializationMode failed (fmi2Fatal) at t = 0.000 s: "
                          "aero_data = 'missing.json': no such file (an absolute path, or one of "
-                         "the FMU's data files: aero_default.json)"), line
+                         "the FMU's data files: aero_body_axes.json, aero_default.json)"), line
     assert json.loads((tmp_path / "r" / "summary.json").read_text())["status"] == "failed"
     debug = cli("--debug", "run", "--stop-time", "1", "--out", str(tmp_path / "d"), "--set",
                 "aircraft.aero_data=missing.json")

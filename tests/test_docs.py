@@ -17,6 +17,10 @@ def _csv(name: str) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+def _by_point(name: str) -> dict[tuple[str, bool], dict]:
+    return {(r["position"], r["aftc"] == "True"): r for r in _csv(name)}
+
+
 def _page() -> str:
     return (DOCS / "results.md").read_text()
 
@@ -34,7 +38,7 @@ def _table(header_start: str) -> list[list[str]]:
 
 
 def _rows() -> dict[tuple[str, bool], dict]:
-    return {(r["position"], r["aftc"] == "True"): r for r in _csv("table.csv")}
+    return _by_point("table.csv")
 
 
 def _pair(avg: str, mx: str) -> str:
@@ -110,3 +114,24 @@ def test_the_project_row_and_the_false_alarms_of_the_errata_table():
         if row["no_fault_false_alarm_time_s"]:
             t = float(row["no_fault_false_alarm_time_s"])
             assert f"false alarm at {t:.1f} s" in page, row["variant"]
+
+
+def test_the_body_axis_table_is_its_table_csv():
+    """The section on the known error in the aerodynamic data prints the study run with the
+    body-axis set (docs/figures/body_axes/table.csv), and its errata figures."""
+    rows = _by_point("body_axes/table.csv")
+    cells = _table("| point (body-axis data) | fault (s)")
+    assert len(cells) == 4
+    for c in cells:
+        on, off = rows[c[0].split()[1], True], rows[c[0].split()[1], False]
+        assert c[1:] == [f"{float(on['fault_time_s']):.2f}",
+                         f"{float(on['detection_delay_s']):.2f}",
+                         _pair(on["avg_distance_m"], on["max_distance_m"]),
+                         _pair(off["avg_distance_m"], off["max_distance_m"]),
+                         f"{float(on['min_altitude_m']):.1f}"]
+    page = " ".join(_page().split())
+    for row in _csv("body_axes/errata.csv"):
+        if row["variant"] in ("offset_saturation", "elevator_at_trim", "table3_gains"):
+            printed = ", ".join(_pair(row[f"{p}_avg_m"], row[f"{p}_max_m"])
+                                for p in POINTS.values()).replace(" / ", "/")
+            assert printed in page, row["variant"]

@@ -23,6 +23,7 @@ import numpy as np
 from . import parameters
 
 DATA_FILE = Path(__file__).with_name("data") / "aero_default.json"
+BODY_AXES_FILE = DATA_FILE.with_name("aero_body_axes.json")  # derive(body_axes=True)
 TABLE1 = parameters.Airframe()
 
 
@@ -72,8 +73,14 @@ def lift_slope_wing(a: Airframe) -> float:
     return a.a0 / (1.0 + a.a0 / (math.pi * a.e_span * ar))
 
 
-def derive(a: Airframe | None = None) -> dict:
-    """The full data set as a JSON-ready dict (coefficients per rad, rates as p b / 2V etc.)."""
+def derive(a: Airframe | None = None, body_axes: bool = False) -> dict:
+    """The full data set as a JSON-ready dict (coefficients per rad, rates as p b / 2V etc.).
+
+    The wing's lateral terms are stability-axis forms; with ``body_axes`` they are turned into
+    the body axes eqs (8)-(9) use (``aero_body_axes.json``). Without, they are taken as body-axis
+    coefficients (``aero_default.json``, the project's default so far): a known error that
+    overstates C_lr by 60 % and understates |C_np| by 45 % at trim (aero_default.md).
+    """
     a = a or Airframe()
     ar = a.b**2 / a.S
     a_w = lift_slope_wing(a)
@@ -112,19 +119,28 @@ def derive(a: Airframe | None = None) -> dict:
     cy_dr = a.a_v * a.tau_r * a.eta_v * sv
     cy_p = 2.0 * cy_beta_fin * a.z_v / a.b
     cy_r = -2.0 * cy_beta_fin * a.l_v / a.b
+    # The wing's terms are stability-axis forms (E&R 5.5-5.6, R 16): roll and yaw about axes
+    # along and across the free stream, rates p_s, r_s. Eq (9) takes body-axis coefficients of
+    # body rates, so they are rotated by alpha; the fin's and the
+    # body's terms are body-axis already (from the fin's position in the body frame).
+    # (moments_to_body, rates_to_body)
     cl_beta_wing = -(a_w * a.dihedral / 6.0) * (1.0 + 2.0 * a.taper) / (1.0 + a.taper)
-    cl_beta = cl_beta_wing + cy_beta_fin * a.z_v / a.b
     cl_dr = cy_dr * a.z_v / a.b
-    cl_p = -(a_w / 12.0) * (1.0 + 3.0 * a.taper) / (1.0 + a.taper)  # strip theory
-    cn_beta = -cy_beta_fin * a.l_v / a.b + a.cn_beta_body
+    cl_p_wing = -(a_w / 12.0) * (1.0 + 3.0 * a.taper) / (1.0 + a.taper)  # strip theory
     cn_dr = -cy_dr * a.l_v / a.b
-    cn_r_fin = 2.0 * cy_beta_fin * (a.l_v / a.b) ** 2
-    cl_da = _aileron_roll_power(a, a_w)
-
-    cl_r = cl / 4.0 - 2.0 * cy_beta_fin * (a.z_v / a.b) * (a.l_v / a.b)  # E&R 5.6
-    cn_p = -cl / 8.0 - 2.0 * cy_beta_fin * (a.z_v / a.b) * (a.l_v / a.b)
-    cn_r = cn_r_fin - 0.02 * cl**2 - 0.3 * a.cd0  # R fig. 16.19 wing terms
-    cn_da = a.adverse_yaw * cl * cl_da
+    cl_da_wing = _aileron_roll_power(a, a_w)
+    cl_r_wing, cn_p_wing = cl / 4.0, -cl / 8.0  # E&R 5.6
+    cn_r_wing = -0.02 * cl**2 - 0.3 * a.cd0  # R fig. 16.19 wing terms
+    cn_da_wing = a.adverse_yaw * cl * cl_da_wing
+    turn = alpha if body_axes else np.zeros_like(alpha)
+    cl_p, cl_r, cn_p, cn_r = rates_to_body(turn, cl_p_wing, cl_r_wing, cn_p_wing, cn_r_wing)
+    fin_pr = -2.0 * cy_beta_fin * (a.z_v / a.b) * (a.l_v / a.b)  # fin's C_lr and C_np
+    cl_r, cn_p = cl_r + fin_pr, cn_p + fin_pr
+    cn_r = cn_r + 2.0 * cy_beta_fin * (a.l_v / a.b) ** 2
+    cl_beta, cn_beta = moments_to_body(turn, cl_beta_wing, 0.0)
+    cl_beta = cl_beta + cy_beta_fin * a.z_v / a.b
+    cn_beta = cn_beta - cy_beta_fin * a.l_v / a.b + a.cn_beta_body
+    cl_da, cn_da = moments_to_body(turn, cl_da_wing, cn_da_wing)
 
     peak = int(np.argmax(np.where(np.abs(alpha) < 0.5, cl, -np.inf)))
 
@@ -134,9 +150,13 @@ def derive(a: Airframe | None = None) -> dict:
     def num(x: float) -> float:
         return round(float(x), 6)
 
+    def tab(x: np.ndarray) -> list[float] | float:  # a number where it does not vary with alpha
+        return num(x[0]) if np.ptp(x) == 0.0 else arr(x)
+
     return {
         "format": "awes-cosim aerodynamic data 1",
-        "description": "Derived for Table 1's geometry by fmus/common/aero_derivation.py",
+        "description": "Derived for Table 1's geometry by fmus/common/aero_derivation.py"
+                       + (" (wing terms turned into body axes)" if body_axes else ""),
         "provenance": "aero_default.md",
         "reference": {"S": a.S, "b": a.b, "c": a.c},
         "assumptions": {k: num(v) for k, v in asdict(a).items()},
@@ -146,19 +166,38 @@ def derive(a: Airframe | None = None) -> dict:
             "tail_volume": num(V_H), "CL0": num(cl0), "CL_alpha": num(cl_alpha),
             "alpha_stall_deg": num(math.degrees(alpha_stall)), "Cm_alpha": num(cm_alpha),
             "CL_max": num(cl[peak]), "alpha_CL_max_deg": num(math.degrees(alpha[peak])),
-            "k_induced": num(k_induced), "Cl_da": num(cl_da),
+            "k_induced": num(k_induced), "Cl_da": num(cl_da_wing),
         },
         "alpha_deg": arr(np.degrees(alpha)),
         "static": {"CL": arr(cl), "CD": arr(cd), "Cm": arr(cm)},
         "derivatives": {
             "CL_de": num(cl_de), "CL_q": num(cl_q), "Cm_de": num(cm_de), "Cm_q": num(cm_q),
             "CY_beta": num(cy_beta), "CY_dr": num(cy_dr), "CY_p": num(cy_p), "CY_r": num(cy_r),
-            "Cl_beta": num(cl_beta), "Cl_da": num(cl_da), "Cl_dr": num(cl_dr), "Cl_p": num(cl_p),
-            "Cl_r": arr(cl_r),
-            "Cn_beta": num(cn_beta), "Cn_da": arr(cn_da), "Cn_dr": num(cn_dr), "Cn_p": arr(cn_p),
-            "Cn_r": arr(cn_r),
+            "Cl_beta": tab(cl_beta), "Cl_da": tab(cl_da), "Cl_dr": num(cl_dr),
+            "Cl_p": tab(cl_p), "Cl_r": arr(cl_r), "Cn_beta": tab(cn_beta), "Cn_da": arr(cn_da),
+            "Cn_dr": num(cn_dr), "Cn_p": arr(cn_p), "Cn_r": arr(cn_r),
         },
     }
+
+
+def moments_to_body(alpha: np.ndarray, cl_s, cn_s) -> tuple[np.ndarray, np.ndarray]:
+    """A roll and yaw moment coefficient pair from stability to body axes at angle of attack
+    ``alpha`` (rad). Stability axes are the body axes turned by alpha about y, so body (x, z)
+    components go to stability ones by R = [[cos a, sin a], [-sin a, cos a]] and back by R^T
+    (E&R 4.9)."""
+    c, s = np.cos(alpha), np.sin(alpha)
+    return c * cl_s - s * cn_s, s * cl_s + c * cn_s
+
+
+def rates_to_body(alpha: np.ndarray, lp, lr, np_, nr) -> tuple[np.ndarray, ...]:
+    """Rate derivatives [[C_lp, C_lr], [C_np, C_nr]] of stability rates and moments as those
+    of body rates and moments: R^T D R (see :func:`moments_to_body`). Returns the body C_lp,
+    C_lr, C_np, C_nr."""
+    c, s = np.cos(alpha), np.sin(alpha)
+    return (c * c * lp - c * s * (lr + np_) + s * s * nr,
+            c * s * lp + c * c * lr - s * s * np_ - c * s * nr,
+            c * s * lp - s * s * lr + c * c * np_ - c * s * nr,
+            s * s * lp + c * s * (lr + np_) + c * c * nr)
 
 
 def _aileron_roll_power(a: Airframe, a_w: float) -> float:
@@ -169,11 +208,12 @@ def _aileron_roll_power(a: Airframe, a_w: float) -> float:
     return 2.0 * a_w * a.tau_a / (a.S * a.b) * float(np.trapezoid(chord * y, y))
 
 
-def write(path: Path = DATA_FILE) -> None:
-    """Write the derived data set as JSON."""
-    path.write_text(json.dumps(derive(), indent=1) + "\n")
+def write() -> None:
+    """Write both derived data sets as JSON."""
+    for path, body_axes in ((DATA_FILE, False), (BODY_AXES_FILE, True)):
+        path.write_text(json.dumps(derive(body_axes=body_axes), indent=1) + "\n")
+        print(f"wrote {path}")
 
 
 if __name__ == "__main__":
     write()
-    print(f"wrote {DATA_FILE}")
