@@ -522,6 +522,7 @@ class Master:
                                     np.array([e[3] for e in entries]),
                                     np.full(k, np.nan), np.full(k, np.nan))
         self.n_steps = options.n_steps
+        self._uniform = options.uniform  # every step h, the last one too (see step)
         self.k = 0
         self.time = options.start_time
         # the states saved and not yet freed: while there are any, a step tells the FMUs that
@@ -638,7 +639,7 @@ class Master:
         for a shorter last step, end - t exactly (so t + h is the stop time: Sterbenz)."""
         opt = self.options
         t, end = self.point(self.k), self.point(self.k + 1)
-        h = opt.step if self.k + 1 < self.n_steps or opt.uniform else end - t
+        h = opt.step if self.k + 1 < self.n_steps or self._uniform else end - t
         final = not self._saved  # no saved state to go back to
         if opt.algorithm == "gauss-seidel":
             for n in self.order:

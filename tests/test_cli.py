@@ -214,6 +214,16 @@ def test_a_reference_that_does_not_cover_the_window_is_refused_before_the_run(bu
         "(results.csv lacks aircraft.y)"), out.stderr
 
 
+def _refused_scenario(tmp_path: Path, scenario: Path) -> str:
+    """The one stderr line of a 2 s run refusing ``scenario`` before it starts (exit code 2,
+    no run folder made)."""
+    out = cli("run", "--stop-time", "2", "--out", str(tmp_path / "r"), "--scenario",
+              str(scenario))
+    assert out.returncode == 2, out.stderr
+    assert not (tmp_path / "r").exists()
+    return out.stderr.strip()
+
+
 @pytest.mark.parametrize("event, message", [
     ('variable = "controller.force_ref"\nvalue = -5.0\n',
      "controller.force_ref: -5 N is below the minimum of force_ref, 0 N"),
@@ -234,10 +244,7 @@ def test_a_bad_scenario_event_is_refused_before_the_run(built, tmp_path, event, 
     run, naming the file, the event and the bound, the unit or the type."""
     scenario = tmp_path / "s.toml"
     scenario.write_text(f"[[event]]\ntime = 1.0\n{event}")
-    out = cli("run", "--stop-time", "2", "--out", str(tmp_path / "r"), "--scenario",
-              str(scenario))
-    assert out.returncode == 2, out.stderr
-    line = out.stderr.strip()
+    line = _refused_scenario(tmp_path, scenario)
     assert line == f"awes-cosim: error: {scenario}: event 1: {message}", line
 
 
@@ -256,24 +263,18 @@ def test_an_event_acts_at_the_last_point_or_is_refused_as_too_late(built, tmp_pa
                      keep_files=False, plots=False, progress=False)
         assert [e["time_s"] for e in r.summary["scenario"]] == [pytest.approx(acts_at)]
         return
-    out = cli("run", "--stop-time", "2", "--out", str(tmp_path / "r"), "--scenario",
-              str(scenario))
-    assert out.returncode == 2 and out.stderr.strip() == (
+    assert _refused_scenario(tmp_path, scenario) == (
         f"awes-cosim: error: {scenario}: event 1: time {time:g} s: the run ends at 2 s, so the "
-        "event would never act (its last step starts at 1.99 s)"), out.stderr
-    assert not (tmp_path / "r").exists()
+        "event would never act (its last step starts at 1.99 s)")
 
 
 def test_a_scenario_that_is_not_a_table_of_events_is_named(built, tmp_path):
     """A JSON scenario whose top level is a list: one line, exit code 2, nothing written."""
     scenario = tmp_path / "s.json"
     scenario.write_text('[{"time": 1, "variable": "wind.mean_speed", "value": 9}]')
-    out = cli("run", "--stop-time", "2", "--out", str(tmp_path / "r"), "--scenario",
-              str(scenario))
-    assert out.returncode == 2 and out.stderr.strip() == (
+    assert _refused_scenario(tmp_path, scenario) == (
         f"awes-cosim: error: {scenario}: expected [[event]] tables (TOML) or "
-        '{"events": [...]} (JSON)'), out.stderr
-    assert not (tmp_path / "r").exists()
+        '{"events": [...]} (JSON)')
 
 
 def test_a_fault_event_off_the_step_grid_acts_and_is_timed_at_a_communication_point(
