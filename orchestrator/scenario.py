@@ -106,6 +106,12 @@ def load(path: str | Path) -> list[Event]:
     return events
 
 
+def due(time: float, t: float, step: float) -> bool:
+    """Whether an event at ``time`` has acted by communication point ``t``: it acts at the first
+    point it lies within half a step of, or after."""
+    return time <= t + 0.5 * step
+
+
 class ScenarioRunner:
     """Applies events to a master at the communication points they fall on."""
 
@@ -171,8 +177,8 @@ class ScenarioRunner:
             raise ScenarioError(f"{where}: a connected {v.type} input cannot be held")
 
     def apply(self, t: float, step: float) -> None:
-        """Apply the events due at communication point t (within half a step)."""
-        while self.events and self.events[0].time <= t + 0.5 * step:
+        """Apply the events due at communication point t (:func:`due`)."""
+        while self.events and due(self.events[0].time, t, step):
             e = self.events.pop(0)
             connected = self.master.input_slot(e.component, e.variable) is not None
             if e.action == "hold":

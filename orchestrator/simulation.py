@@ -905,9 +905,9 @@ def _check_run(mopt: MasterOptions, fault: dict | None, params: dict,
                          f"the fault at {fault['time_s']:g} s{hint}")
     last = mopt.point(mopt.n_steps - 1)  # events act at a point, before the step from it
     for e in events:
-        if not e.time <= last + 0.5 * mopt.step:  # ScenarioRunner.apply: within half a step
+        if not scen.due(e.time, last, mopt.step):
             raise UsageError(f"{e.origin}: time {e.time:g} s: the run ends at "
-                             f"{mopt.stop_time:g} s, so the event would never act (its last "
+                             f"{mopt.stop_time:g} s, so the event would never act (the last "
                              f"step starts at {last:g} s)")
     period = _param(params, "controller", "period", slaves)
     if period is not None and mopt.step > period * (1.0 + 1e-9):

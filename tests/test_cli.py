@@ -265,7 +265,7 @@ def test_an_event_acts_at_the_last_point_or_is_refused_as_too_late(built, tmp_pa
         return
     assert _refused_scenario(tmp_path, scenario) == (
         f"awes-cosim: error: {scenario}: event 1: time {time:g} s: the run ends at 2 s, so the "
-        "event would never act (its last step starts at 1.99 s)")
+        "event would never act (the last step starts at 1.99 s)")
 
 
 def test_a_scenario_that_is_not_a_table_of_events_is_named(built, tmp_path):
