@@ -121,9 +121,9 @@ def derive(a: Airframe | None = None, body_axes: bool = False) -> dict:
     cy_r = -2.0 * cy_beta_fin * a.l_v / a.b
     # The wing's terms are stability-axis forms (E&R 5.5-5.6, R 16): roll and yaw about axes
     # along and across the free stream, rates p_s, r_s. Eq (9) takes body-axis coefficients of
-    # body rates, so they are rotated by alpha; the fin's and the
-    # body's terms are body-axis already (from the fin's position in the body frame).
-    # (moments_to_body, rates_to_body)
+    # body rates: with body_axes they are turned by alpha (rates_to_body, moments_to_body),
+    # without they are taken as they are (the default's known error). The fin's and the
+    # fuselage's terms are body-axis already (from the fin's position in the body frame).
     cl_beta_wing = -(a_w * a.dihedral / 6.0) * (1.0 + 2.0 * a.taper) / (1.0 + a.taper)
     cl_dr = cy_dr * a.z_v / a.b
     cl_p_wing = -(a_w / 12.0) * (1.0 + 3.0 * a.taper) / (1.0 + a.taper)  # strip theory
