@@ -3,6 +3,8 @@ and errata.csv it wrote into docs/figures/ (tests/test_studies.py checks that a 
 study still writes those)."""
 
 import csv
+import importlib.util
+import math
 import re
 from pathlib import Path
 
@@ -135,3 +137,32 @@ def test_the_body_axis_table_is_its_table_csv():
             printed = ", ".join(_pair(row[f"{p}_avg_m"], row[f"{p}_max_m"])
                                 for p in POINTS.values()).replace(" / ", "/")
             assert printed in page, row["variant"]
+
+
+def _script(name: str):
+    spec = importlib.util.spec_from_file_location(name, DOCS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_yaw_loop_margins_of_tuning_md():
+    """docs/tuning_study.py --yaw-loop: without servo and delay the loop K_r N_dr/(J s - N_r)
+    is first order, so its phase margin lies between 90 and 180 deg; a pure delay keeps the
+    crossover and takes 1.5 T w_c off the margin; and the crossovers and margins tuning.md
+    quotes are what the function gives."""
+    from fmus.common.aero import AeroData
+
+    study = _script("tuning_study")
+    aero = AeroData.load("aero_body_axes.json")
+    wc, pm = study.yaw_loop(-0.6, aero, servo_tau=0.0, period=0.0)
+    assert 90.0 < pm < 180.0 and wc > 10.0
+    wc_delayed, pm_delayed = study.yaw_loop(-0.6, aero, servo_tau=0.0, period=0.01)
+    assert wc_delayed == wc
+    assert pm - pm_delayed == pytest.approx(math.degrees(0.015 * wc), abs=0.05)
+    loops = [study.yaw_loop(k_r, aero) for k_r in (-0.6, -0.75, -0.9, -1.2)]
+    margins = [m for _, m in loops]
+    assert margins == sorted(margins, reverse=True)  # a larger |K_r| rings more
+    page = (DOCS / "tuning.md").read_text()
+    for k_r, (w, m) in zip(("-0.6 (Table 3)", "-0.75", "-0.9", "-1.2"), loops, strict=True):
+        assert f"| {k_r} | {w:.1f} | {m:.0f} |" in page, k_r
