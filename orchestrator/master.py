@@ -349,6 +349,15 @@ class Slave:
                   "Boolean": self.fmu.getBoolean, "String": self.fmu.getString}[v.type]
         return getter([v.valueReference])[0]
 
+    def do_step(self, t: float, h: float, final: bool) -> None:
+        """fmi2DoStep. A step that returns fmi2Warning without logging one (FMI 2.0 asks the
+        FMU to log it, but its logging categories may filter it out) is counted as a warning."""
+        logged = self.warnings
+        status = self.fmu.fmi2DoStep(self.fmu.component, t, h, final)
+        if status == 1 and self.warnings == logged:
+            self.receive(1, f"fmi2DoStep returned fmi2Warning at t = {t:.3f} s without a "
+                            "message")
+
     def last_error(self, since: int = 0) -> str:
         """Why a call failed: the FMU's last message with a failing status (discard, error,
         fatal) among those numbered ``since`` on (those the call logged), else its last
@@ -645,13 +654,13 @@ class Master:
             for n in self.order:
                 s = self.slaves[n]
                 self._call(n, "fmi2SetReal", self._feed, n)
-                self._call(n, "doStep", s.fmu.doStep, t, h, final)
+                self._call(n, "doStep", s.do_step, t, h, final)
                 self._call(n, "fmi2GetReal", self._collect, n)
         else:
             for n in self.order:
                 self._call(n, "fmi2SetReal", self._feed, n)
             for n in self.order:
-                self._call(n, "doStep", self.slaves[n].fmu.doStep, t, h, final)
+                self._call(n, "doStep", self.slaves[n].do_step, t, h, final)
             for n in self.order:
                 self._call(n, "fmi2GetReal", self._collect, n)
         self.k += 1

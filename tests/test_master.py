@@ -365,6 +365,37 @@ def test_an_fmus_warnings_reach_the_user(lag_system, tmp_path):
                                    f"first: {first})")
 
 
+def test_a_step_that_returns_a_warning_without_a_message_is_counted(lag_system):
+    """fmi2Warning returned by fmi2DoStep with nothing logged (an FMU whose logging categories
+    filter it) is counted as a warning, with the time; one that logged is counted once."""
+    structure = ssp.read(lag_system)
+    slaves = {n: Slave(n, c.path) for n, c in structure.components.items()}
+    master = Master(structure, slaves, MasterOptions(step=0.1, stop_time=1.0))
+    params = {n: {k: p.value for k, p in c.parameters.items()}
+              for n, c in structure.components.items()}
+    b = slaves["B"]
+    try:
+        real = b.fmu.fmi2DoStep
+
+        def do_step(c, t, h, final):
+            status = real(c, t, h, final)
+            if master.k == 3:  # a warning it logs
+                b.receive(1, "logged")
+            return 1 if master.k in (3, 5) else status
+
+        b.fmu.fmi2DoStep = do_step
+        master.initialize(params)
+        while master.k < master.n_steps:
+            master.step()
+        assert b.warnings == 2 and b.first_warning == "logged"
+        assert b.messages[-1][1:] == (1, "fmi2DoStep returned fmi2Warning at t = 0.500 s "
+                                         "without a message")
+        assert slaves["A"].warnings == 0
+    finally:
+        master.close()
+        structure.close()
+
+
 def test_every_step_is_the_step_size_and_says_whether_a_state_may_come_back(built):
     """doStep gets the step size itself, bit for bit, at every point (0.1 s steps to 0.7 s:
     the differences of the points k h are not all 0.1), and noSetFMUStatePriorToCurrentPoint
@@ -374,11 +405,11 @@ def test_every_step_is_the_step_size_and_says_whether_a_state_may_come_back(buil
         master.initialize(params)
         calls = []
         for name, s in master.slaves.items():
-            def do_step(t, h, final, real=s.fmu.doStep, name=name):
+            def do_step(c, t, h, final, real=s.fmu.fmi2DoStep, name=name):
                 calls.append((master.k, name, h, final))
-                return real(t, h, final)
+                return real(c, t, h, final)
 
-            s.fmu.doStep = do_step
+            s.fmu.fmi2DoStep = do_step
         points = [master.point(k) for k in range(master.n_steps + 1)]
         assert len({b - a for a, b in itertools.pairwise(points)}) > 1  # why h is not end - t
         for _ in range(20):
