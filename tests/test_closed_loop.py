@@ -266,7 +266,7 @@ def test_a_branch_that_leaves_an_fmu_failed_hands_the_rest_to_runs_from_the_star
             def fatal(*args):
                 raise FMICallException("fmi2DoStep", 4)
 
-            self.master.slaves["winch"].fmu.doStep = fatal
+            self.master.slaves["winch"].fmu.fmi2DoStep = fatal
         calls.append(opt.fault_time)
         return real(self, opt, saves, trunk, origins)
 

@@ -299,16 +299,16 @@ def test_a_failed_step_is_named_by_what_the_fmu_logged_during_it(lag_system, sta
         master.initialize({n: {k: p.value for k, p in c.parameters.items()}
                            for n, c in structure.components.items()})
         a.receive(1, "input u near its limit")
-        real_step = a.fmu.doStep
+        real_step = a.fmu.fmi2DoStep
 
-        def do_step(t, h, final=True):
+        def do_step(c, t, h, final):
             if master.k == 3:
                 a.receive(status if status != 5 else 3,
                           "step rejected: Newton iteration failed")
                 raise FMICallException("fmi2DoStep", status)
-            return real_step(t, h, final)
+            return real_step(c, t, h, final)
 
-        a.fmu.doStep, a.fmu.cancelStep = do_step, lambda: calls.append("cancel")
+        a.fmu.fmi2DoStep, a.fmu.cancelStep = do_step, lambda: calls.append("cancel")
         real_terminate = a.fmu.terminate
         a.fmu.terminate = lambda: (calls.append("terminate"), real_terminate())
         with pytest.raises(SimulationError) as err:
