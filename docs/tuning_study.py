@@ -77,14 +77,14 @@ def detector(extra: list[str]) -> None:
                   f"{10.0 - f[late].max():.2f} | {r.summary['false_alarm']} |", flush=True)
 
 
-def yaw_loop(k_r: float, aero: AeroData, airspeed: float = 39.6, alpha_deg: float = 7.7,
-             altitude: float = 120.0, servo_tau: float = 0.02, period: float = 0.01
+def yaw_loop(k_r: float, aero: AeroData, airspeed: float = 39.3, alpha_deg: float = 7.8,
+             altitude: float = 115.0, servo_tau: float = 0.02, period: float = 0.01
              ) -> tuple[float, float]:
     """Crossover frequency (rad/s) and phase margin (deg) of the rudder's yaw-rate loop, the
     cascade design view of section 3.1: L(s) = K_r N_dr / (J_zz s - N_r) / (tau s + 1)
     e^(-1.5 T s) (yaw axis alone; the control period T as one sample of delay plus the
     zero-order hold's half), N_dr = qbar S b C_n,dr, N_r = qbar S b C_n,r b / 2V, at the
-    no-failure run's mean flight condition (docs/results.md)."""
+    reference run's mean flight condition from 15 s to the fault at 35 s."""
     a, alpha = Airframe(), math.radians(alpha_deg)
     qsb = 0.5 * density(altitude) * airspeed**2 * a.S * a.b
     n_dr = qsb * aero.derivative("Cn_dr", alpha)
