@@ -12,6 +12,7 @@ collide, and an FMU always runs its own code.
 from __future__ import annotations
 
 import hashlib
+import re
 import shutil
 import sys
 import tempfile
@@ -228,20 +229,73 @@ def build_fmus(dest: Path | None = None, names: list[str] | None = None) -> list
             if names is None or s.name in names]
 
 
+def parameter_sets_in_fmu_units(ssd: Path, fmu_dir: Path) -> dict[str, bytes]:
+    """The parameter sets (.ssv) of ``ssd`` with every Real value written with a unit converted
+    to its FMU variable's unit (SSP 1.0, 5.3.3): 30 deg for a variable in rad becomes
+    0.5235987755982988 rad. Equivalent for a tool that converts units, and right for one that
+    reads the value alone (libcosim does). Only the ``value`` and ``unit`` attributes change, so
+    every parameter keeps its line. Relative reference -> file contents."""
+    from lxml import etree
+
+    from . import ssp
+    from .master import read_description
+
+    resolved: dict[tuple[str, int], tuple[float, str | None]] = {}
+    with ssp.read(ssd, fmu_dirs=[fmu_dir]) as structure:
+        ssp.check(structure, {n: read_description(c.path)
+                              for n, c in structure.components.items()})
+        for comp in structure.components.values():
+            for par in comp.parameters.values():
+                label, line = par.origin.rsplit(":", 1)
+                value = (par.value, par.unit)
+                if resolved.setdefault((label, int(line)), value) != value:
+                    raise ssp.SystemStructureError(
+                        f"{par.origin}: parameter '{par.name}' is bound to FMUs that need it in "
+                        "different units; give each its own parameter set")
+    out = {}
+    for ref in ssp.referenced_files(ssd):
+        if not ref.endswith(".ssv"):
+            continue
+        path = ssd.parent / ref
+        lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
+        for el in etree.parse(str(path)).getroot().iterfind("ssv:Parameters/ssv:Parameter",
+                                                             ssp.NS):
+            real = el.find("ssv:Real", ssp.NS)
+            key = (str(path), el.sourceline)
+            if real is None or real.get("unit") is None or key not in resolved:
+                continue
+            value, unit = resolved[key]
+            k = real.sourceline - 1
+            tag = re.search(r"<ssv:Real\b[^>]*>", lines[k])
+            if tag is None or not {"value=", "unit="} <= set(re.findall(r"\b\w+=", tag[0])):
+                raise ValueError(f"{path}:{real.sourceline}: write ssv:Real with its value and "
+                                 "unit on one line")
+            written = re.sub(r'\bunit="[^"]*"', "" if unit is None else f'unit="{unit}"',
+                             re.sub(r'\bvalue="[^"]*"', f'value="{float(value)!r}"', tag[0]))
+            lines[k] = lines[k][:tag.start()] + written + lines[k][tag.end():]
+        out[ref] = "".join(lines).encode("utf-8")
+    return out
+
+
 def pack_ssp(ssd: Path, fmu_dir: Path, dest: Path) -> Path:
     """Pack a .ssd with its parameter sets and FMUs into ``dest/<stem>.ssp``.
 
     Inside the archive the structure is SystemStructure.ssd; every file it references keeps its
-    relative path (FMUs under resources/, parameter sets under parameters/).
+    relative path (FMUs under resources/, parameter sets under parameters/), the parameter sets
+    with their values in the FMUs' units (:func:`parameter_sets_in_fmu_units`).
     """
     from .ssp import referenced_files
 
+    sets = parameter_sets_in_fmu_units(ssd, fmu_dir)
     dest.mkdir(parents=True, exist_ok=True)
     target = dest / f"{ssd.stem}.ssp"
     tmp = target.with_suffix(".ssp.tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.write(ssd, "SystemStructure.ssd")
         for ref in referenced_files(ssd):
+            if ref in sets:
+                zf.writestr(ref, sets[ref])
+                continue
             if ref.startswith("resources/") and ref.endswith(".fmu"):
                 source = fmu_dir / Path(ref).name
             else:

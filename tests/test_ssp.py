@@ -381,3 +381,75 @@ def test_a_run_of_a_structure_ends_at_its_stop_time(tmp_path, built):
     r = simulate(structure=str(path), keep_files=False, plots=False, progress=False)
     assert r.summary["sim_time_s"] == pytest.approx(0.5) and r.results["time"][-1] == 0.5
     assert r.summary["fault"] is None and r.summary["status"] == "completed"
+
+
+def _resolved(path: Path) -> dict[tuple[str, str], tuple]:
+    """(component, parameter) -> (value in the FMU's unit, unit, file name, line)."""
+    from orchestrator.master import read_description
+
+    with ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"]) as s:
+        ssp.check(s, {n: read_description(c.path) for n, c in s.components.items()})
+        return {(c, k): (p.value, p.unit, Path(p.origin.rsplit(":", 1)[0]).name,
+                         p.origin.rsplit(":", 1)[1])
+                for c, comp in s.components.items() for k, p in comp.parameters.items()}
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_the_archive_has_every_value_in_its_fmus_unit(built, variant):
+    """A tool that reads a parameter's value and not its unit (libcosim) gets the right number
+    from the built archive: every Real written with a unit is in its FMU variable's unit there,
+    converted from the source's deg and rpm to the same bits this master converts them to, and
+    on the same line of the same file as in ssp/parameters (so a message naming it points at
+    the source)."""
+    from orchestrator.master import read_description
+
+    archive, source = _resolved(built[f"ssp:{variant}"]), _resolved(SSP_SOURCE / f"{variant}.ssd")
+    renamed = {f"{variant}.ssd": "SystemStructure.ssd"}  # the archive's name for its structure
+    assert archive == {k: (*v[:2], renamed.get(v[2], v[2]), v[3]) for k, v in source.items()}
+    converted = 0
+    with zipfile.ZipFile(built[f"ssp:{variant}"]) as zf, ssp.read(built[f"ssp:{variant}"]) as s:
+        for name, comp in s.components.items():
+            units = {v.name: v.unit for v in read_description(comp.path).modelVariables}
+            for b in re.findall(r'ParameterBinding source="([^"]+)"',
+                                zf.read("SystemStructure.ssd").decode()):
+                text = zf.read(b).decode()
+                for par, unit in re.findall(r'<ssv:Parameter name="(\w+)"[^>]*><ssv:Real '
+                                            r'value="[^"]+" unit="([^"]+)"', text):
+                    if (name, par) in archive and Path(b).name == archive[(name, par)][2]:
+                        assert unit == units[par], (name, par)
+                        converted += unit in ("rad", "rad/s")
+    assert converted >= 12  # the deg, deg/s and rpm values of the source
+
+
+def test_the_archive_runs_in_libcosim_as_in_this_masters_jacobi(built):
+    """libcosim (DNV / Open Simulation Platform), an FMI master that shares no code with this
+    one, runs build/ssp/SystemStructure.ssp with its own SSP loader and fixed-step algorithm.
+    That algorithm steps every FMU from the values of the last communication point, as Jacobi
+    does: over 3 s of the fault-free system it agrees with this master's Jacobi run to
+    round-off, and differs from its Gauss-Seidel run by far more."""
+    import json
+    import subprocess
+    import sys
+
+    pytest.importorskip("libcosimpy")
+    from orchestrator import simulate
+
+    columns = ["aircraft.x", "aircraft.y", "aircraft.z", "aircraft.r", "tether.ground_force",
+               "winch.speed", "controller.rudder_cmd"]
+    archive = built["ssp:SystemStructure"]
+    proc = subprocess.run([sys.executable, str(Path(__file__).parent / "fixtures" /
+                                               "libcosim_run.py"), str(archive), "0.01", "3",
+                           *columns], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    rows = json.loads(proc.stdout)
+    assert len(rows) == 300 and rows[-1]["time"] == pytest.approx(3.0)
+    ours = {a: simulate(structure=str(archive), algorithm=a, fault="none", stop_time=3.0,
+                        plots=False, progress=False, keep_files=False).results
+            for a in ("jacobi", "gauss-seidel")}
+    for c in columns:
+        theirs = np.array([r[c] for r in rows])
+        jacobi, gauss_seidel = ours["jacobi"][c][1:], ours["gauss-seidel"][c][1:]
+        scale = max(1.0, float(np.abs(jacobi).max()))
+        assert np.abs(theirs - jacobi).max() <= 1e-9 * scale, c
+        if c == "tether.ground_force":
+            assert np.abs(theirs - gauss_seidel).max() > 1e-3 * scale
