@@ -13,6 +13,21 @@ from orchestrator import build
 
 
 @pytest.fixture(scope="session")
+def doc_script():
+    """Load a script of docs/ as a module: ``doc_script("tuning_study")``."""
+    import importlib.util
+
+    def load(name: str):
+        spec = importlib.util.spec_from_file_location(
+            name, Path(__file__).resolve().parents[1] / "docs" / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    return load
+
+
+@pytest.fixture(scope="session")
 def rotor_tables() -> RotorTables:
     """The default tables (solved once, cached like the build does)."""
     path = build.rotor_table_file(build.BUILD_DIR / "cache")

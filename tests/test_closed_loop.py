@@ -6,7 +6,6 @@ These are whole-system runs (about 8 s each on one core); fixtures share them ac
 from __future__ import annotations
 
 import filecmp
-import importlib.util
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -100,15 +99,12 @@ def test_with_aftc_the_fault_is_detected_and_the_loops_go_on(faults):
     assert avg < 0.25 * lost  # the recovery keeps the path far better than no recovery
 
 
-def test_the_breakdown_moment_terms_add_up_to_the_aircraft_moments(faults):
+def test_the_breakdown_moment_terms_add_up_to_the_aircraft_moments(faults, doc_script):
     """docs/aftc_breakdown.py splits the roll and yaw moments into the beta, p and r terms of
     eq (9) plus the surfaces: their sum must be the aerodynamic moment the aircraft FMU applied,
     in nominal flight and on the rotors after recovery; and the recovered rotors must be what
     holds the yaw balance (the rudder is stuck at 0)."""
-    spec = importlib.util.spec_from_file_location(
-        "aftc_breakdown", Path(__file__).parents[1] / "docs" / "aftc_breakdown.py")
-    breakdown = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(breakdown)
+    breakdown = doc_script("aftc_breakdown")
     aero = AeroData.load()
     terms = {}
     for key in ("ref", "aftc"):

@@ -3,7 +3,6 @@ and errata.csv it wrote into docs/figures/ (tests/test_studies.py checks that a 
 study still writes those)."""
 
 import csv
-import importlib.util
 import math
 import re
 from pathlib import Path
@@ -139,21 +138,14 @@ def test_the_body_axis_table_is_its_table_csv():
             assert printed in page, row["variant"]
 
 
-def _script(name: str):
-    spec = importlib.util.spec_from_file_location(name, DOCS / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_the_yaw_loop_margins_of_tuning_md():
+def test_the_yaw_loop_margins_of_tuning_md(doc_script):
     """docs/tuning_study.py --yaw-loop: without servo and delay the loop K_r N_dr/(J s - N_r)
     is first order, so its phase margin lies between 90 and 180 deg; a pure delay keeps the
     crossover and takes 1.5 T w_c off the margin; and the crossovers and margins tuning.md
     quotes are what the function gives."""
     from fmus.common.aero import AeroData
 
-    study = _script("tuning_study")
+    study = doc_script("tuning_study")
     aero = AeroData.load("aero_body_axes.json")
     wc, pm = study.yaw_loop(-0.6, aero, servo_tau=0.0, period=0.0)
     assert 90.0 < pm < 180.0 and wc > 10.0

@@ -408,13 +408,14 @@ def test_the_archive_has_every_value_in_its_fmus_unit(built, variant):
     assert archive == {k: (*v[:2], renamed.get(v[2], v[2]), v[3]) for k, v in source.items()}
     converted = 0
     with zipfile.ZipFile(built[f"ssp:{variant}"]) as zf, ssp.read(built[f"ssp:{variant}"]) as s:
+        sets = {b: re.findall(r'<ssv:Parameter name="(\w+)"[^>]*><ssv:Real value="[^"]+" '
+                              r'unit="([^"]+)"', zf.read(b).decode())
+                for b in re.findall(r'ParameterBinding source="([^"]+)"',
+                                    zf.read("SystemStructure.ssd").decode())}
         for name, comp in s.components.items():
             units = {v.name: v.unit for v in read_description(comp.path).modelVariables}
-            for b in re.findall(r'ParameterBinding source="([^"]+)"',
-                                zf.read("SystemStructure.ssd").decode()):
-                text = zf.read(b).decode()
-                for par, unit in re.findall(r'<ssv:Parameter name="(\w+)"[^>]*><ssv:Real '
-                                            r'value="[^"]+" unit="([^"]+)"', text):
+            for b, written in sets.items():
+                for par, unit in written:
                     if (name, par) in archive and Path(b).name == archive[(name, par)][2]:
                         assert unit == units[par], (name, par)
                         converted += unit in ("rad", "rad/s")
