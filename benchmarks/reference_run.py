@@ -13,18 +13,22 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from typing import TYPE_CHECKING
 
 from orchestrator import simulate
 from orchestrator.observers import Observer
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 class _Clock(Observer):
     """Marks the wall time of the first and the last communication point."""
 
-    def start(self, columns, t0, t1):
+    def start(self, columns: list[str], t0: float, t1: float) -> None:
         self.first = None
 
-    def update(self, t, values):
+    def update(self, t: float, values: np.ndarray) -> None:
         now = time.perf_counter()
         if self.first is None:
             self.first = now

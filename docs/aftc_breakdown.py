@@ -1,7 +1,7 @@
 """What the distance kept by the AFTC is made of (docs/results.md, "Why not within 10 m").
 
 Runs the study's no-failure run and its four AFTC fault runs (12 m/s, seed 1, the project's
-parameter set, rudder stuck at 0 deg at the four points of the loop) and prints three markdown
+parameter set, rudder stuck at 0 deg at the four points of the loop) and prints four markdown
 tables:
 
 1. per fault point: the average and maximum distance at equal times over one loop from the
@@ -115,7 +115,7 @@ def main() -> None:
 
 
 def report(overrides: list[str]) -> None:
-    """Run the study's no-failure run and AFTC runs and print the three tables."""
+    """Run the study's no-failure run and AFTC runs and print the four tables."""
     common = {"stop_time": 70.0, "plots": False, "progress": False, "keep_files": False,
               "overrides": overrides}
     ref = simulate(fault="none", **common)

@@ -6,7 +6,7 @@ paper's study at 12 m/s (no-failure run, rudder stuck at the four points with an
 and fault-free runs at 8, 12 and 14 m/s with the +/-10 % perturbation (seeds 1-3) for the
 detector's margin, and prints one markdown table row per candidate.
 
-    python docs/tuning_study.py            # about 2 minutes per candidate on 2 cores
+    python docs/tuning_study.py            # about 70 s per candidate on 2 cores
     python docs/tuning_study.py --detector # the project set's detection margin, 9 runs
     python docs/tuning_study.py --candidate 60,1.0,3.0,-0.9   # R_t,K_c,K_v[,K_r] instead
     python docs/tuning_study.py --yaw-loop # K_r's yaw-rate loop: crossover, phase margin

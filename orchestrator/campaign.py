@@ -1,8 +1,9 @@
 """``awes-cosim campaign``: many paired fault runs, in parallel, on Dask.
 
 Run i draws, from a generator seeded by (campaign seed, i): a mean wind uniform in
-[wind_min, wind_max], a wind seed, and a phase on the loop. Its paired no-fault run flies first;
-the rudder then sticks at 0 deg at the first time after ``fault_after`` that the no-fault run
+[wind_min, wind_max], a wind seed, a phase on the loop and, with ``--fault-value-max``, a stuck
+angle uniform in +/- that bound. Its paired no-fault run flies first; the rudder then sticks (at
+0 deg unless the angle is drawn) at the first time after ``fault_after`` that the no-fault run
 passes that phase, with AFTC on (and, with ``--no-aftc-too``, off). Each pair is one task, so a
 row is complete when it lands in campaign.csv; an interrupted campaign restarted with the same
 folder skips the rows it already has; a task that raised (a lost worker, say) leaves a row with
@@ -25,6 +26,7 @@ import time
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -32,7 +34,15 @@ from .cli import add_study_options, positive
 from .parallel import check_environment, dask_client, environment, run_one, system_archive
 from .simulation import Branches
 from .ssp import content_digest, parse_replacements
-from .summary import distance_to_reference
+from .summary import Columns, distance_to_reference
+
+if TYPE_CHECKING:
+    import argparse
+    from typing import TextIO
+
+    from distributed import Future
+
+    from .simulation import RunResult
 
 FIELDS = ["run", "wind_mps", "seed", "fault_time_s", "fault_phase_deg", "fault_position",
           "fault_value_deg",
@@ -57,7 +67,7 @@ def draw(campaign_seed: int, index: int, wind_min: float, wind_max: float,
             "fault_value_deg": round(float(rng.uniform(-1.0, 1.0)) * fault_value_max, 2) + 0.0}
 
 
-def phase_time(res: dict, phase_deg: float, after: float) -> float | None:
+def phase_time(res: Columns, phase_deg: float, after: float) -> float | None:
     """First time after ``after`` at which the loop phase atan2(M, L) passes ``phase_deg``."""
     t = res["time"]
     phase = np.arctan2(res["controller.pos_M"], res["controller.pos_L"])
@@ -103,7 +113,7 @@ def pair_task(archive: bytes, run: int, choice: dict, stop_time: float, fault_af
     row = {"run": run, **choice}
     fault = {"fault": "rudder-stuck", "fault_value_deg": choice.get("fault_value_deg", 0.0)}
 
-    def plan(trunk) -> list:  # the AFTC fault run continues the no-fault run (Branches)
+    def plan(trunk: RunResult) -> list:  # the AFTC fault run continues the no-fault run (Branches)
         tf = phase_time(trunk.results, choice["fault_phase_deg"], fault_after)
         if trunk.summary.get("loop_period_s") is None or tf is None \
                 or not trunk.summary["aftc_enabled"]:  # a system without AFTC: from the start
@@ -168,7 +178,7 @@ def _read_done(path: Path) -> dict[int, dict]:
     return kept
 
 
-def task_row(future, run: int, choice: dict) -> dict:
+def task_row(future: Future, run: int, choice: dict) -> dict:
     """The row of a finished task; a task that raised gives a row with status 'task failed: ...'
     (recomputed on resume) instead of ending the campaign."""
     try:
@@ -183,7 +193,7 @@ SETTING_OPTIONS = {"seed": "--seed", "wind_min": "--wind-min", "wind_max": "--wi
                    "fault_value_max": "--fault-value-max"}
 
 
-def _value_text(value) -> str:
+def _value_text(value: object) -> str:
     return f"{value:g}" if isinstance(value, float) else str(value)
 
 
@@ -218,7 +228,7 @@ def settings_differences(before: dict, now: dict) -> list[str]:
     return out
 
 
-def _cell(v) -> str:
+def _cell(v: object) -> str:
     """A row's value as campaign.csv holds it (so fresh and resumed rows compare equal)."""
     if isinstance(v, float):
         return f"{v:.6g}"
@@ -421,7 +431,7 @@ class _Bar:
     """Progress on stderr: a bar on a terminal; in a log (a batch job, say) one line per 5 % of
     the rows, with the time so far and an estimate of the time left."""
 
-    def __init__(self, total: int, enabled: bool, stream=None):
+    def __init__(self, total: int, enabled: bool, stream: TextIO | None = None) -> None:
         self.stream = stream or sys.stderr
         self.total, self.n = total, 0
         self.enabled = enabled and total > 0
@@ -451,7 +461,7 @@ class _Bar:
             self.stream.write("\n")
 
 
-def _number(v) -> float | None:
+def _number(v: str | float | None) -> float | None:
     try:
         return float(v)
     except (TypeError, ValueError):
@@ -462,7 +472,7 @@ def _run_id(row: dict) -> int | None:
     return int(row["run"]) if str(row.get("run", "")).strip() else None
 
 
-def _num(rows, key):
+def _num(rows: list[dict], key: str) -> np.ndarray:
     out = []
     for r in rows:
         try:
@@ -512,7 +522,7 @@ def plot_campaign(rows: list[dict], out: Path, no_aftc_too: bool) -> None:
     plt.close(fig)
 
 
-def add_parser(sub) -> None:
+def add_parser(sub: argparse._SubParsersAction) -> None:
     """The `campaign` subcommand."""
     p = sub.add_parser(
         "campaign", help="paired no-fault/fault runs at random wind and fault phase, in "
@@ -547,7 +557,7 @@ def add_parser(sub) -> None:
     add_study_options(p, "every run of the campaign")
 
 
-def run_command(args) -> int:
+def run_command(args: argparse.Namespace) -> int:
     """Handler of `awes-cosim campaign`."""
     run_campaign(Path(args.out), args.runs, args.workers, args.scheduler, args.seed,
                  args.wind_min, args.wind_max, args.stop_time, args.fault_after,

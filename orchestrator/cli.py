@@ -8,15 +8,21 @@ import os
 import signal
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from . import __version__
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+    from types import FrameType
+    from typing import NoReturn
 
 EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 1, 2, 130, 143
 
 
-def positive(kind: type = float):
+def positive(kind: type = float) -> Callable[[str], float]:
     """An argparse type: a number of ``kind`` above zero (argparse names the option on error)."""
-    def parse(text: str):
+    def parse(text: str) -> float:
         try:
             value = kind(text)
         except ValueError:
@@ -78,7 +84,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="actuator fault (default %(default)s)")
     p.add_argument("--fault-time", type=float, metavar="S",
                    help="time the rudder sticks (default 35 s; a run that ends before has no "
-                        "fault unless --fault-value is given)")
+                        "fault, and --fault-value without --fault-time is refused there)")
     p.add_argument("--fault-value", type=float, metavar="DEG",
                    help="angle the rudder sticks at (default 0 deg)")
     p.add_argument("--no-aftc", action="store_true",
@@ -89,7 +95,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reference", metavar="DIR",
                    help="a reference run's folder: add the distance to its trajectory over one "
                         "of its loop periods from the fault to summary.json")
-    p.add_argument("--out", metavar="DIR", help="output folder (default runs/run-<time>)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default runs/run-<date>-<time>)")
     p.add_argument("--no-plots", action="store_true", help="skip the plots")
     p.add_argument("--quiet", action="store_true", help="no progress bar or report")
 
@@ -97,7 +103,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
 class _Parser(argparse.ArgumentParser):
     """argparse, with a usage error in one line (and where to read the usage), exit code 2."""
 
-    def error(self, message: str):
+    def error(self, message: str) -> NoReturn:
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
@@ -125,9 +131,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _run(args) -> int:
-    from .simulation import DEFAULT_VARIANT, RunOptions, simulate
+def _run(args: argparse.Namespace) -> int:
+    from .simulation import DEFAULT_VARIANT, RunOptions, UsageError, simulate
 
+    if args.variant is not None and args.structure:  # also the default variant, named
+        raise UsageError(f"--variant {args.variant}: a structure file is given too "
+                         f"({args.structure}); a variant names a built system instead of one")
     opt = RunOptions(
         structure=args.structure, variant=args.variant or DEFAULT_VARIANT,
         stop_time=args.stop_time, step=args.step, algorithm=args.algorithm,
@@ -154,7 +163,7 @@ def _run(args) -> int:
 
 def report(s: dict, out_dir: Path) -> str:
     """A few lines a person reads after a run."""
-    def f(key, fmt="{:.1f}", unit=" m"):
+    def f(key: str, fmt: str = "{:.1f}", unit: str = " m") -> str:
         v = s.get(key)
         if v is None:
             return "n/a"
@@ -203,7 +212,7 @@ def report(s: dict, out_dir: Path) -> str:
     return "\n".join(lines)
 
 
-def _build(args) -> int:
+def _build(args: argparse.Namespace) -> int:
     from .build import BUILD_DIR, build_all
     from .simulation import UsageError
 
@@ -216,7 +225,7 @@ def _build(args) -> int:
     return 0
 
 
-def _inspect(args) -> int:
+def _inspect(args: argparse.Namespace) -> int:
     from .inspect import inspect_path
 
     print(inspect_path(Path(args.path)))
@@ -256,11 +265,11 @@ def main(argv: list[str] | None = None) -> int:
         restore()
 
 
-def _on_sigterm(exception: type[BaseException]):
+def _on_sigterm(exception: type[BaseException]) -> Callable[[], object]:
     """Raise ``exception`` in the main thread on SIGTERM (a batch system's stop, ``kill``), so a
     run stops as on Ctrl-C: results written, FMUs terminated, workers shut down. Returns what
     puts the previous handler back (nothing to do off the main thread, where none is set)."""
-    def handler(signum, frame):
+    def handler(signum: int, frame: FrameType | None) -> NoReturn:
         raise exception()
 
     try:

@@ -4,13 +4,17 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from . import ssp
 from .build import BUILD_DIR
 from .master import read_description
 
+if TYPE_CHECKING:
+    from fmpy.model_description import ModelDescription, ScalarVariable
 
-def _start(v) -> str:
+
+def _start(v: ScalarVariable) -> str:
     if v.start is None:
         return ""
     if v.type == "Real":
@@ -18,7 +22,7 @@ def _start(v) -> str:
     return str(v.start)
 
 
-def _fmu_table(md) -> list[str]:
+def _fmu_table(md: ModelDescription) -> list[str]:
     rows = [(v.name, v.causality, v.type, v.unit or "", _start(v), _range(v), v.description or "")
             for v in md.modelVariables]
     head = ("variable", "causality", "type", "unit", "start", "range", "description")
@@ -34,7 +38,7 @@ def _fmu_table(md) -> list[str]:
                  f"{r[4]:>{w[4]}s}  {r[5]:{w[5]}s}  {r[6]}".rstrip() for r in [head, *rows]]
 
 
-def _range(v) -> str:
+def _range(v: ScalarVariable) -> str:
     """The model description's min/max as '>= a', '> 0', '<= b', '[a, b]' or '(0, b]', a
     String's choices as 'a | b'; '' when unbounded."""
     if ssp.choices(v):

@@ -41,6 +41,7 @@ import weakref
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, TypeVar
 
 import fmpy
 import numpy as np
@@ -55,6 +56,13 @@ from fmpy.fmi2 import (
 
 from . import ssp
 from .scratch import mkdtemp
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from fmpy.model_description import ModelDescription
+
+_T = TypeVar("_T")
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 CONNECTABLE_TYPES = ("Real", "Integer", "Boolean")  # types a connection may carry, in buffer order
@@ -76,7 +84,8 @@ def _register(slave: Slave) -> str:
     return name
 
 
-def _dispatch(_component, instance, status, _category, message) -> None:
+def _dispatch(_component: int | None, instance: bytes | None, status: int,
+              _category: bytes | None, message: bytes | None) -> None:
     name = instance.decode("utf-8", "replace") if instance else ""
     text = message.decode("utf-8", "replace") if message else ""
     slave = _INSTANCES.get(name)
@@ -198,7 +207,7 @@ class MasterOptions:
         return (self.stop_time - self.start_time) / self.step > self.n_steps - 1e-9
 
 
-def read_description(fmu_path: Path):
+def read_description(fmu_path: Path) -> ModelDescription:
     """fmpy's model description of an FMU; FmuError naming the file if it cannot be read."""
     try:
         md = fmpy.read_model_description(str(fmu_path), validate=False)
@@ -217,7 +226,7 @@ def read_description(fmu_path: Path):
     return md
 
 
-def read_cosimulation_description(fmu_path: Path):
+def read_cosimulation_description(fmu_path: Path) -> ModelDescription:
     """The model description of an FMI 2.0 co-simulation FMU; FmuError naming the file if the
     file is anything else."""
     md = read_description(fmu_path)
@@ -229,9 +238,10 @@ def read_cosimulation_description(fmu_path: Path):
 
 
 class Slave:
-    """One FMU instance with batched, pre-allocated real input/output buffers."""
+    """One FMU instance with batched, pre-allocated input and output buffers (Real, Integer,
+    Boolean)."""
 
-    def __init__(self, name: str, fmu_path: Path, debug: bool = False):
+    def __init__(self, name: str, fmu_path: Path, debug: bool = False) -> None:
         self.name = name
         self.md = read_cosimulation_description(fmu_path)
         self.variables = {v.name: v for v in self.md.modelVariables}
@@ -327,7 +337,7 @@ class Slave:
                 call(self.fmu.component, vrs, n, buf)
                 self.out_values[offset: offset + n] = buf[:]
 
-    def set_value(self, name: str, value) -> None:
+    def set_value(self, name: str, value: float | int | bool | str) -> None:
         """Set one variable of any type (parameters, scenario events)."""
         v = self.variables[name]
         vr = [v.valueReference]
@@ -342,7 +352,7 @@ class Slave:
         else:
             raise SimulationError(f"{self.name}.{name}: type {v.type} cannot be set")
 
-    def get_value(self, name: str):
+    def get_value(self, name: str) -> float | int | bool | str:
         """Read one variable of any type."""
         v = self.variables[name]
         getter = {"Real": self.fmu.getReal, "Integer": self.fmu.getInteger,
@@ -405,11 +415,11 @@ class _Route:
     source: np.ndarray
     factor: np.ndarray
     offset: np.ndarray
-    held: np.ndarray = field(default=None)  # NaN where not held
-    once: np.ndarray = field(default=None)  # NaN where no one-step override
+    held: np.ndarray | None = field(default=None)  # NaN where not held
+    once: np.ndarray | None = field(default=None)  # NaN where no one-step override
 
 
-def _direct_inputs(md) -> dict[str, set[str]]:
+def _direct_inputs(md: ModelDescription) -> dict[str, set[str]]:
     """Output name -> the inputs it depends on directly (ModelStructure/Outputs). A dependency
     on a state or the time is not feedthrough; no dependency list is taken as none (see the
     module docstring)."""
@@ -495,7 +505,7 @@ class Master:
     """Connects the slaves of a checked system structure and advances them."""
 
     def __init__(self, structure: ssp.SystemStructure, slaves: dict[str, Slave],
-                 options: MasterOptions):
+                 options: MasterOptions) -> None:
         if options.algorithm not in ALGORITHMS:
             raise SimulationError(f"algorithm must be one of {ALGORITHMS}, "
                                   f"got '{options.algorithm}'")
@@ -562,7 +572,7 @@ class Master:
         s.get_outputs()
         self.values[self.slices[name]] = s.out_values
 
-    def _call(self, name: str, what: str, fn, *args):
+    def _call(self, name: str, what: str, fn: Callable[..., _T], *args: object) -> _T:
         s = self.slaves[name]
         t0, since = time.perf_counter(), s.received
         try:

@@ -11,8 +11,12 @@ from __future__ import annotations
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from typing import TextIO
 
 
 class Observer:
@@ -31,19 +35,19 @@ class Observer:
 class CsvWriter(Observer):
     """results.csv: a ``time`` column and one column per ``component.variable``."""
 
-    def __init__(self, path: Path, block: int = 250):
+    def __init__(self, path: Path, block: int = 250) -> None:
         self.path = Path(path)
         self.block = block
         self._rows: list[np.ndarray] = []
         self._file = None
 
-    def start(self, columns, t0, t1):
+    def start(self, columns: list[str], t0: float, t1: float) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = self.path.open("w")
         self._file.write(",".join(["time", *columns]) + "\n")
         self._file.flush()
 
-    def update(self, t, values):
+    def update(self, t: float, values: np.ndarray) -> None:
         row = np.empty(len(values) + 1)
         row[0] = t
         row[1:] = values
@@ -51,13 +55,13 @@ class CsvWriter(Observer):
         if len(self._rows) >= self.block:
             self._flush()
 
-    def _flush(self):
+    def _flush(self) -> None:
         if self._rows and self._file:
             np.savetxt(self._file, np.vstack(self._rows), fmt="%.10g", delimiter=",")
             self._file.flush()
             self._rows.clear()
 
-    def finish(self):
+    def finish(self) -> None:
         self._flush()
         if self._file:
             self._file.close()
@@ -67,15 +71,15 @@ class CsvWriter(Observer):
 class Recorder(Observer):
     """Keeps every point in memory; :meth:`result` gives a structured array."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.columns: list[str] = []
         self._rows: list[np.ndarray] = []
 
-    def start(self, columns, t0, t1):
+    def start(self, columns: list[str], t0: float, t1: float) -> None:
         self.columns = list(columns)
         self._rows = []
 
-    def update(self, t, values):
+    def update(self, t: float, values: np.ndarray) -> None:
         row = np.empty(len(values) + 1)
         row[0] = t
         row[1:] = values
@@ -99,17 +103,17 @@ class Recorder(Observer):
 class Progress(Observer):
     """A one-line progress bar on stderr when it is a terminal."""
 
-    def __init__(self, stream=None, width: int = 30):
+    def __init__(self, stream: TextIO | None = None, width: int = 30) -> None:
         self.stream = stream or sys.stderr
         self.enabled = hasattr(self.stream, "isatty") and self.stream.isatty()
         self.width = width
         self._last = 0.0
 
-    def start(self, columns, t0, t1):
+    def start(self, columns: list[str], t0: float, t1: float) -> None:
         self.t0, self.t1 = t0, t1
         self.wall0 = time.perf_counter()
 
-    def update(self, t, values):
+    def update(self, t: float, values: np.ndarray) -> None:
         if not self.enabled:
             return
         now = time.perf_counter()
@@ -123,7 +127,7 @@ class Progress(Observer):
                           f"({rtf:5.1f}x real time)")
         self.stream.flush()
 
-    def finish(self):
+    def finish(self) -> None:
         if self.enabled:
             self.stream.write("\n")
             self.stream.flush()

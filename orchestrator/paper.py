@@ -19,6 +19,7 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -26,7 +27,15 @@ from .cli import add_study_options, positive
 from .parallel import TRAJECTORY, dask_client, environment, run_one, system_archive
 from .simulation import Branches
 from .ssp import content_digest
-from .summary import distance_to_reference
+from .summary import Columns, distance_to_reference
+
+if TYPE_CHECKING:
+    import argparse
+    from collections.abc import Callable
+
+    from distributed import Future
+
+    from .simulation import RunResult
 
 POINTS = (("I", "bottom", math.pi), ("II", "ascending", 1.5 * math.pi), ("III", "top", 0.0),
           ("IV", "descending", 0.5 * math.pi))
@@ -76,7 +85,7 @@ OWNED = {"wind.mean_speed": "use --wind", "wind.seed": "use --seed",
 EARLIEST = 25.0  # s: no fault point before (the start-up and the detector's arming)
 
 
-def fault_points(ref: dict, near: float = 35.0, earliest: float = EARLIEST) -> dict[str, float]:
+def fault_points(ref: Columns, near: float = 35.0, earliest: float = EARLIEST) -> dict[str, float]:
     """Fault times at the four points of the loop, from a no-failure run's phase: the bottom
     crossing nearest ``near`` (not before ``earliest``, after the start-up and the detector's
     arming), then the next ascending, top and descending crossings."""
@@ -119,7 +128,7 @@ class AftcAtFaultPoints:
     """Branches' plan: the AFTC fault runs at the four fault points of a no-failure run that
     flies (none for one that fails, has no loop or reaches the ground)."""
 
-    def __call__(self, trunk) -> list:
+    def __call__(self, trunk: RunResult) -> list:
         from dataclasses import replace
 
         s = trunk.summary
@@ -152,7 +161,7 @@ def _row(point: str, label: str, aftc: bool, tf: float, run: dict, ref: dict,
 def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: float = 12.0,
               seed: int = 1, variants: bool = True, overrides: tuple[str, ...] = (),
               keep_runs: bool = False, structure: str | None = None,
-              replace: tuple[str, ...] = (), log=print) -> dict:
+              replace: tuple[str, ...] = (), log: Callable[[str], None] = print) -> dict:
     """Run the study and write its figures and tables into ``out``; returns the tables.
 
     Every variant is a study of its own: its own no-failure run, fault points and distances, so
@@ -177,7 +186,8 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
     with dask_client(workers, scheduler) as client:
         shared = client.scatter(archive, broadcast=True)
 
-        def submit(name: str, changes: tuple[str, ...], branches=None, **kw):
+        def submit(name: str, changes: tuple[str, ...], branches: Branches | None = None,
+                   **kw: object) -> Future:
             opts = {**base, **kw, "overrides": list(changes),
                     "out_dir": str(out / "runs" / name)}
             return client.submit(run_one, shared, opts, FIGURE_COLUMNS, environment(),
@@ -238,7 +248,7 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
                 log(f"  {n}/{len(jobs)} fault runs done ({time.perf_counter() - wall0:.0f} s "
                     "into the study)")
 
-    def rows(k: str, settings=(False, True)) -> list[dict]:
+    def rows(k: str, settings: tuple[bool, ...] = (False, True)) -> list[dict]:
         ref = refs[k]
         return [_row(name, label, aftc, points[k][name], done[(k, label, name, aftc)],
                      ref["columns"], ref["summary"]["loop_period_s"])
@@ -312,13 +322,13 @@ def _write_tables(out: Path, tables: dict) -> None:
                 w.writerow(cells)
 
 
-def _fmt(v):
+def _fmt(v: object) -> object:
     if isinstance(v, float):
         return f"{v:.3f}"
     return "" if v is None else v
 
 
-def add_parser(sub) -> None:
+def add_parser(sub: argparse._SubParsersAction) -> None:
     """The `paper` subcommand."""
     p = sub.add_parser("paper", help="reproduce section 4 of the paper: Figs 8-17, table.csv")
     p.add_argument("--out", default="paper", metavar="DIR", help="output folder (default paper/)")
@@ -331,12 +341,12 @@ def add_parser(sub) -> None:
                    help="mean wind (default %(default)s m/s)")
     p.add_argument("--seed", type=int, default=1, metavar="N", help="wind seed (default 1)")
     p.add_argument("--keep-runs", action="store_true",
-                   help="keep every run's results.csv, summary.json and plots under runs/ "
+                   help="keep every run's results.csv, summary.json and plots in DIR/runs/ "
                         "(about 12 MB per run)")
     add_study_options(p, "every run of the study")
 
 
-def run_command(args) -> int:
+def run_command(args: argparse.Namespace) -> int:
     """Handler of `awes-cosim paper`."""
     tables = reproduce(Path(args.out), args.workers, args.scheduler, wind=args.wind,
                        seed=args.seed, variants=not args.no_variants,

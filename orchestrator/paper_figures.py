@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -13,6 +14,9 @@ import numpy as np
 
 from .plots import trajectory_3d
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
 DEG = 180.0 / math.pi
 REF_STYLE = {"color": "0.55", "lw": 3.0}
 SCENARIOS = (("no failure", REF_STYLE), ("failure without AFTC", {"color": "tab:red", "lw": 1.0}),
@@ -20,13 +24,14 @@ SCENARIOS = (("no failure", REF_STYLE), ("failure without AFTC", {"color": "tab:
 POINT_COLORS = {"I": "tab:blue", "II": "tab:orange", "III": "tab:green", "IV": "tab:purple"}
 
 
-def _save(fig, path: Path) -> None:
+def _save(fig: Figure, path: Path) -> None:
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def _three(out: Path, name: str, title: str, ylabel: str, series, fault_time: float,
-           hline=None) -> None:
+def _three(out: Path, name: str, title: str, ylabel: str,
+           series: list[tuple[np.ndarray, np.ndarray]], fault_time: float,
+           hline: tuple[float, str] | None = None) -> None:
     fig, ax = plt.subplots(figsize=(8, 3.4), constrained_layout=True)
     for (label, style), (t, y) in zip(SCENARIOS, series, strict=True):
         ax.plot(t, y, label=label, **style)

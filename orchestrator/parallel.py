@@ -18,10 +18,18 @@ import signal
 import sys
 import threading
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .scratch import mkdtemp
+
+if TYPE_CHECKING:
+    from collections.abc import Iterator
+
+    from distributed import Client
+
+    from .simulation import Branches, RunResult
 
 _MATERIALIZED: dict[str, str] = {}
 WORKER_TIMEOUT = 120.0  # s a scheduler without workers is given before the study gives up
@@ -58,7 +66,7 @@ def environment_mismatch(local: dict[str, str], workers: dict[str, dict[str, str
     return ""
 
 
-def _connect(scheduler: str):
+def _connect(scheduler: str) -> Client:
     """A Client of ``scheduler``; an unreachable one is a UsageError naming it and the reason
     after CONNECT_TIMEOUT s (not Dask's 30 s and an OSError)."""
     import dask
@@ -82,7 +90,7 @@ def _connect(scheduler: str):
 
 
 @contextlib.contextmanager
-def dask_client(workers: int = 2, scheduler: str | None = None):
+def dask_client(workers: int = 2, scheduler: str | None = None) -> Iterator[Client]:
     """A dask.distributed Client: to ``scheduler`` if given, else to a fresh LocalCluster."""
     import logging
 
@@ -193,7 +201,7 @@ def check_environment(expected: dict[str, str] | None) -> None:
 
 
 def run_one(archive: bytes, options: dict, columns: tuple[str, ...] = TRAJECTORY,
-            expected: dict[str, str] | None = None, branches=None) -> dict:
+            expected: dict[str, str] | None = None, branches: Branches | None = None) -> dict:
     """Worker task: one simulate() run; returns its summary and the requested columns.
 
     ``expected``: the study's :func:`environment`; a worker that differs raises instead.
@@ -210,7 +218,7 @@ def run_one(archive: bytes, options: dict, columns: tuple[str, ...] = TRAJECTORY
         return {"summary": {"status": "failed", "error": " ".join(str(err).split())},
                 "columns": {}, "branches": []}
 
-    def picked(r) -> dict:  # a run that ended before its first step has no columns
+    def picked(r: RunResult) -> dict:  # a run that ended before its first step has no columns
         res = r.results
         return {"summary": r.summary, "columns": {
             c: np.asarray(res[c]) for c in columns if c in res.dtype.names} if len(res) else {}}

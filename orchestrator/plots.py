@@ -5,12 +5,20 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from matplotlib.axes import Axes
+
+    from .summary import Columns
 
 RPM = 60.0 / (2.0 * math.pi)
 DEG = 180.0 / math.pi
@@ -32,7 +40,8 @@ def _events(summary: dict) -> list[tuple[float, str, dict]]:
     return out
 
 
-def _finish(ax, summary: dict, ylabel: str, title: str, xlim=None) -> None:
+def _finish(ax: Axes, summary: dict, ylabel: str, title: str,
+            xlim: tuple[float, float] | None = None) -> None:
     for t, label, style in _events(summary):
         if xlim is None or xlim[0] <= t <= xlim[1]:
             ax.axvline(t, lw=1.2, label=f"{label} ({t:.2f} s)", **style)
@@ -44,8 +53,10 @@ def _finish(ax, summary: dict, ylabel: str, title: str, xlim=None) -> None:
     ax.set_xlabel("time (s)")
 
 
-def _series(res, summary, out: Path, name: str, ylabel: str, curves, title: str,
-            hlines=(), shade: tuple[float | None, str] | None = None) -> Path:
+def _series(res: np.ndarray, summary: dict, out: Path, name: str, ylabel: str,
+            curves: list[tuple[np.ndarray, str, str]], title: str,
+            hlines: Sequence[tuple[float | None, str, str]] = (),
+            shade: tuple[float | None, str] | None = None) -> Path:
     fig, ax = plt.subplots(figsize=(9, 3.2), constrained_layout=True)
     if shade is not None and shade[0] is not None:  # (until, label): a span from the start
         ax.axvspan(float(res["time"][0]), min(shade[0], float(res["time"][-1])), color="0.9",
@@ -118,7 +129,7 @@ def rotor_speeds(res: np.ndarray, summary: dict, out: Path, window: float = 0.5,
     return path
 
 
-def trajectory_3d(runs: list[tuple[np.ndarray, str, dict]], path: Path, title: str,
+def trajectory_3d(runs: list[tuple[Columns, str, dict]], path: Path, title: str,
                   tether_from: np.ndarray | None = None, summary: dict | None = None) -> Path:
     """3-D view (X downwind, Y, height) of one or more trajectories; with ``summary``, the
     aircraft's position (on ``tether_from`` or the first run) at the fault and its detection."""

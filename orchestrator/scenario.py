@@ -26,8 +26,12 @@ import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from . import ssp
+
+if TYPE_CHECKING:
+    from .master import Master
 
 ACTIONS = ("set", "hold", "release")
 
@@ -115,7 +119,7 @@ def due(time: float, t: float, step: float) -> bool:
 class ScenarioRunner:
     """Applies events to a master at the communication points they fall on."""
 
-    def __init__(self, events: list[Event], master, units: dict[str, ssp.Unit]):
+    def __init__(self, events: list[Event], master: Master, units: dict[str, ssp.Unit]) -> None:
         self.master = master
         self.events = sorted(events, key=lambda e: e.time)
         self.applied: list[tuple[float, Event]] = []

@@ -1,9 +1,9 @@
 """``simulate()``: the Python API under ``awes-cosim run``.
 
 It reads and checks a system structure, applies its parameter bindings, then the convenience
-options (wind, seed, AFTC, fault), then ``--set`` overrides, runs the master with the scenario's
-events, streams results.csv, and writes summary.json and the plots. Every exit path terminates
-and frees every FMU.
+options (wind, turbulence, seed, AFTC), then ``--set`` overrides, runs the master with the fault's
+and the scenario's events, streams results.csv, and writes summary.json and the plots. Every
+exit path terminates and frees every FMU.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,6 +30,11 @@ from .master import Master, MasterOptions, SimulationError, Slave, read_cosimula
 from .observers import CsvWriter, Observer, Progress, Recorder
 from .scratch import mkdtemp
 from .summary import distance_to_reference, summarize
+
+if TYPE_CHECKING:
+    from types import FrameType
+
+    from fmpy.model_description import ScalarVariable
 
 DEFAULT_VARIANT = "SystemStructure"
 DEFAULT_FAULT_TIME = 35.0  # s, the paper's: the bottom of a loop
@@ -61,7 +67,7 @@ class _DeferredStop:
     background job's SIGINT) stay ignored; off the main thread nothing changes.
     """
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.pending: BaseException | None = None
         self.received: BaseException | None = None  # the last stop asked for, even if raised
         self.closing = False
@@ -73,7 +79,7 @@ class _DeferredStop:
             except ValueError:  # not the main thread
                 break
 
-    def _record(self, signum, frame) -> None:
+    def _record(self, signum: int, frame: FrameType | None) -> None:
         stop = Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
         self.received = stop
         if self.pending is not None and not self.closing:
@@ -226,7 +232,7 @@ def refuse_owned(overrides: list[str] | tuple[str, ...], owned: dict[str, str]) 
                              f"({owned[f'{comp}.{var}']})")
 
 
-def _typed(text: str, v, units: dict, where: str):
+def _typed(text: str, v: ScalarVariable, units: dict, where: str) -> float | int | bool | str:
     """Parse an override value for variable v; Real values may carry a unit suffix."""
     try:
         if v.type == "Real":
@@ -335,7 +341,8 @@ class _Described:
     md: object
 
 
-def _param(params: dict, comp: str, name: str, slaves: dict[str, Slave], default=None):
+def _param(params: dict, comp: str, name: str, slaves: dict[str, Slave],
+           default: object = None) -> Any:
     if name in params.get(comp, {}):
         return params[comp][name]
     v = slaves.get(comp) and slaves[comp].variables.get(name)
@@ -407,7 +414,7 @@ class _Loaded:
     """A system as a run loads it: the structure, then its FMUs, checked, then the Master.
     close() closes whatever of it was loaded, however far loading got."""
 
-    def __init__(self, path: Path, opt: RunOptions):
+    def __init__(self, path: Path, opt: RunOptions) -> None:
         self.structure = ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"],
                                   replacements=ssp.parse_replacements(opt.replace))
         self.slaves: dict[str, Slave] = {}
@@ -437,7 +444,7 @@ class _Loaded:
 
 
 @contextlib.contextmanager
-def open_system(options: RunOptions | None = None, **kwargs
+def open_system(options: RunOptions | None = None, **kwargs: Any
                 ) -> Iterator[tuple[Master, dict[str, dict[str, object]]]]:
     """For scripts that step the system themselves: the system a run of ``options`` (fields of
     :class:`RunOptions` as keywords) would load, checked, as a :class:`Master` not yet
@@ -460,7 +467,7 @@ def open_system(options: RunOptions | None = None, **kwargs
 
 
 def simulate(options: RunOptions | None = None, observers: list[Observer] | None = None,
-             branches: Branches | None = None, **kwargs) -> RunResult:
+             branches: Branches | None = None, **kwargs: Any) -> RunResult:
     """Run a system structure; keyword arguments override fields of :class:`RunOptions`.
 
     Bad input and failures before the first step raise; a failure while stepping ends the run
@@ -673,7 +680,7 @@ def _check_trunk(opt: RunOptions) -> None:
                          f"{getattr(opt, why)!r}")
 
 
-def _check_plan(trunk: RunOptions, planned) -> None:
+def _check_plan(trunk: RunOptions, planned: object) -> None:
     """UsageError unless a Branches plan returned a list of RunOptions, each differing from
     ``trunk`` only in the fault."""
     if not isinstance(planned, list | tuple):
@@ -694,7 +701,7 @@ def _check_plan(trunk: RunOptions, planned) -> None:
 class _Saves:
     """The states a branching run saves, by communication point."""
 
-    def __init__(self, master: Master, branches: Branches):
+    def __init__(self, master: Master, branches: Branches) -> None:
         self.master = master
         self.every = max(1, round(branches.every / master.options.step))
         self.first = math.ceil((branches.after - master.options.start_time)
@@ -966,7 +973,7 @@ def reference_distances(res: np.ndarray, ref: Reference, fault: dict | None) -> 
             "max_distance_to_reference_m": mx, "reference_window_s": [t0, t0 + ref.period]}
 
 
-def _jsonable(x):
+def _jsonable(x: object) -> object:
     if isinstance(x, dict):
         return {k: _jsonable(v) for k, v in x.items()}
     if isinstance(x, list | tuple):

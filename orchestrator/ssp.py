@@ -22,10 +22,14 @@ import weakref
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from lxml import etree
 
 from .scratch import mkdtemp
+
+if TYPE_CHECKING:
+    from fmpy.model_description import ModelDescription, ScalarVariable
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -51,7 +55,7 @@ class Unit:
     offset: float = 0.0
 
 
-def unit_from_element(el) -> Unit:
+def unit_from_element(el: etree._Element) -> Unit:
     """Unit from an ssc:Unit or FMI Unit element with a BaseUnit child."""
     base = el.find("ssc:BaseUnit", NS)
     if base is None:
@@ -130,7 +134,7 @@ class SystemStructure:
     def __enter__(self) -> SystemStructure:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 
@@ -156,7 +160,7 @@ def _parse(data: bytes, label: str, schema: str) -> etree._Element:
     return root
 
 
-def _value(el, label: str) -> tuple[str, object, str | None]:
+def _value(el: etree._Element, label: str) -> tuple[str, object, str | None]:
     for t in TYPES:
         v = el.find(f"ssv:{t}", NS)
         if v is not None:
@@ -181,7 +185,7 @@ def _value(el, label: str) -> tuple[str, object, str | None]:
                                "supported value (Real, Integer, Boolean, String)")
 
 
-def _parameter_set(root, label: str, units: dict[str, Unit]) -> list[Parameter]:
+def _parameter_set(root: etree._Element, label: str, units: dict[str, Unit]) -> list[Parameter]:
     for u in root.findall("ssv:Units/ssc:Unit", NS):
         units.setdefault(u.get("name"), unit_from_element(u))
     out = []
@@ -194,7 +198,7 @@ def _parameter_set(root, label: str, units: dict[str, Unit]) -> list[Parameter]:
 class _Files:
     """Access to the files an .ssd references, from a folder or an .ssp archive."""
 
-    def __init__(self, source: Path, fmu_dirs: list[Path]):
+    def __init__(self, source: Path, fmu_dirs: list[Path]) -> None:
         self.source = source
         self.fmu_dirs = fmu_dirs
         self.archive = zipfile.ZipFile(source) if source.suffix.lower() == ".ssp" else None
@@ -366,7 +370,8 @@ def content_digest(archive: bytes) -> str:
     return h.hexdigest()[:16]
 
 
-def _structure(root, label: str, files: _Files, replacements: dict[str, Path]) -> SystemStructure:
+def _structure(root: etree._Element, label: str, files: _Files,
+               replacements: dict[str, Path]) -> SystemStructure:
     units = {u.get("name"): unit_from_element(u) for u in root.findall("ssd:Units/ssc:Unit", NS)}
     system = root.find("ssd:System", NS)
     if system.find("ssd:Elements/ssd:System", NS) is not None:
@@ -445,7 +450,7 @@ def _structure(root, label: str, files: _Files, replacements: dict[str, Path]) -
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
 
-def _check_master(el, label: str, components: list[str]) -> None:
+def _check_master(el: etree._Element, label: str, components: list[str]) -> None:
     """The master annotation's stepSize, algorithm and order, as --step, --algorithm and
     --order would be checked, naming the file and line."""
     where = f"{label}:{el.sourceline}: master annotation"
@@ -467,7 +472,8 @@ def _check_master(el, label: str, components: list[str]) -> None:
                                    f"{' '.join(components)}")
 
 
-def _bindings(element, label: str, files: _Files, units: dict[str, Unit]) -> list[Parameter]:
+def _bindings(element: etree._Element, label: str, files: _Files,
+              units: dict[str, Unit]) -> list[Parameter]:
     out: list[Parameter] = []
     for b in element.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
         if b.find("ssd:ParameterMapping", NS) is not None:
@@ -516,7 +522,7 @@ def convert(value: float, from_unit: str | None, to_unit: str | None, units: dic
     return (si - b.offset) / b.factor
 
 
-def fmu_units(model_description) -> dict[str, Unit]:
+def fmu_units(model_description: ModelDescription) -> dict[str, Unit]:
     """Units declared in an FMU's model description (fmpy objects)."""
     out = {}
     for u in model_description.unitDefinitions:
@@ -629,7 +635,7 @@ _ABOVE_ZERO: weakref.WeakSet = weakref.WeakSet()  # fmpy's variables whose min="
 _CHOICES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # String variable -> values
 
 
-def note_vendor_annotations(md, xml: bytes) -> None:
+def note_vendor_annotations(md: ModelDescription, xml: bytes) -> None:
     """Read this project's VendorAnnotations of a model description (``xml``, as fmpy read it
     into ``md``): the variables that must be above zero (FMI min is inclusive) and the values
     a String may take."""
@@ -650,17 +656,17 @@ def note_vendor_annotations(md, xml: bytes) -> None:
             _CHOICES[v] = choices[v.name]
 
 
-def above_zero(v) -> bool:
+def above_zero(v: ScalarVariable) -> bool:
     """Whether the FMU says ``v`` must be above zero (its min="0" excludes 0)."""
     return v in _ABOVE_ZERO
 
 
-def choices(v) -> tuple[str, ...]:
+def choices(v: ScalarVariable) -> tuple[str, ...]:
     """The values the FMU says String ``v`` may take; () when it does not say."""
     return _CHOICES.get(v, ())
 
 
-def out_of_range(v, value) -> str:
+def out_of_range(v: ScalarVariable | None, value: object) -> str:
     """Why a value violates its variable's min/max (model description; above 0 or one of a
     String's values where the FMU's VendorAnnotations say so), or ''."""
     if v is not None and choices(v) and isinstance(value, str):

@@ -8,10 +8,13 @@ its start, and the window runs from there to the fault (or to the end of the run
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 
 RPM = 60.0 / (2.0 * math.pi)
+Columns = np.ndarray | Mapping[str, np.ndarray]
+"""Time series by column name: a structured results array or a dict of column arrays."""
 
 
 def _first(mask: np.ndarray) -> int | None:
@@ -104,7 +107,7 @@ def summarize(res: np.ndarray, *, radius: float, h_min: float, force_ref: float,
     return out
 
 
-def deviation_from_reference(res: np.ndarray, ref: np.ndarray, t_from: float,
+def deviation_from_reference(res: Columns, ref: Columns, t_from: float,
                              duration: float) -> dict[str, np.ndarray]:
     """Deviation p(t) - p_ref(t) over [t_from, t_from + duration], split for a tethered aircraft.
 
@@ -131,7 +134,7 @@ def deviation_from_reference(res: np.ndarray, ref: np.ndarray, t_from: float,
             "cross": np.linalg.norm(d - radial[:, None] * los, axis=1)}
 
 
-def distance_to_reference(res: np.ndarray, ref: np.ndarray, t_from: float,
+def distance_to_reference(res: Columns, ref: Columns, t_from: float,
                           duration: float) -> tuple[float, float]:
     """Average and maximum |p(t) - p_ref(t)| over [t_from, t_from + duration] (m), at equal
     times (see :func:`deviation_from_reference`)."""

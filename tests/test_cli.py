@@ -73,6 +73,10 @@ def test_help_lists_the_commands_and_run_options():
     (["--step", "1e-9"], "--step 1e-09: 1e+08 communication steps for 0.1 s, more than 1e+07"),
     (["build/ssp/SystemStructure.ssp", "--variant", "no_aftc"],
      "--variant no_aftc: a structure file is given too (build/ssp/SystemStructure.ssp)"),
+    (["build/ssp/no_aftc.ssp", "--variant", "SystemStructure"],
+     "--variant SystemStructure: a structure file is given too (build/ssp/no_aftc.ssp)"),
+    (["--stop-time", "5", "--fault-value", "3"], "the default --fault-time 35: the run ends at "
+     "5 s, before the fault at 35 s"),
     (["--replace", "winch=build/fmus/winch.fmu", "--replace", "winch=build/fmus/tether.fmu"],
      "--replace winch=build/fmus/tether.fmu: winch is replaced twice"),
     (["--fault-value", "nan"], "--fault-value nan: aircraft.rudder_stuck_angle: value nan is "

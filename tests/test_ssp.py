@@ -333,7 +333,7 @@ def test_a_boolean_parameter_value_may_be_written_as_a_number(tmp_path, built, r
     ssv = '<ssv:Parameter name="aftc_enabled"><ssv:Boolean value="{}"/></ssv:Parameter>'
     path = _mutated(tmp_path, lambda t: t)
     file = path.parent / "parameters" / "controller.ssv"
-    text = re.sub(r'<ssv:Parameter name="aftc_enabled">.*?</ssv:Parameter>', ssv.format(raw),
+    text = re.sub(r'<ssv:Parameter name="aftc_enabled"[^>]*>.*?</ssv:Parameter>', ssv.format(raw),
                   file.read_text(), flags=re.S)
     assert ssv.format(raw) in text
     file.write_text(text)

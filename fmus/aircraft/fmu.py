@@ -19,7 +19,7 @@ class Aircraft(AwesSlave):
 
     description = "Aircraft: 6-DoF rigid wing, aerodynamics eqs (8)-(9), four rotors eqs (1)-(10)"
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
         d = AircraftParams()
         par = self.declare

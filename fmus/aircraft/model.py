@@ -56,7 +56,7 @@ class AircraftParams:
     motor_max: float = 5000.0 * 2.0 * math.pi / 60.0  # rad/s, Omega_M,max
     constants: tuple[float, ...] = field(init=False)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         self.constants = inertia_constants(self.Jxx, self.Jyy, self.Jzz, self.Jxz)
 
 
@@ -112,7 +112,8 @@ class Detail:
 class AircraftModel:
     """Equations of motion; :meth:`step` advances a state by RK4 sub-steps."""
 
-    def __init__(self, params: AircraftParams, aero: AeroData, rotors: RotorSet | None):
+    def __init__(self, params: AircraftParams, aero: AeroData,
+                 rotors: RotorSet | None) -> None:
         self.p = params
         self.aero = aero
         self.rotors = rotors
@@ -124,7 +125,8 @@ class AircraftModel:
         rate = (target - applied) / self.p.servo_tau
         return min(max(rate, -self.p.servo_rate), self.p.servo_rate)
 
-    def evaluate(self, x: list[float], u: Inputs, detail: bool = False):
+    def evaluate(self, x: list[float], u: Inputs,
+                 detail: bool = False) -> tuple[list[float], Detail | None]:
         """State derivative dx/dt (list) and, if asked, a :class:`Detail` of the state."""
         P = self.p
         U, V, W = x[3], x[4], x[5]

@@ -12,8 +12,12 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 DATA_DIR = Path(__file__).with_name("data")
 DEFAULT_FILE = "aero_default.json"
@@ -36,7 +40,7 @@ def resolve(name: str, base: Path | None = None) -> Path:
 class AeroData:
     """Coefficient tables on a uniform alpha grid, evaluated with scalar arithmetic."""
 
-    def __init__(self, data: dict, source: str = "<dict>"):
+    def __init__(self, data: dict, source: str = "<dict>") -> None:
         self.source = source
         if data.get("format") != FORMAT:
             raise AeroDataError(f"{source}: 'format' must be '{FORMAT}'")
@@ -56,7 +60,7 @@ class AeroData:
         self._step = float(grid[1] - grid[0])
         self._last = n - 1
 
-        def table(name: str, values) -> list[float] | float:
+        def table(name: str, values: ArrayLike) -> list[float] | float:
             arr = np.asarray(values, float)
             if arr.ndim == 0:
                 return float(arr)
@@ -96,7 +100,7 @@ class AeroData:
         return i, x - i
 
     @staticmethod
-    def _value(entry, i: int, f: float) -> float:
+    def _value(entry: list[float] | float, i: int, f: float) -> float:
         if isinstance(entry, float):
             return entry
         return entry[i] + f * (entry[i + 1] - entry[i])

@@ -180,7 +180,8 @@ def derive(a: Airframe | None = None, body_axes: bool = False) -> dict:
     }
 
 
-def moments_to_body(alpha: np.ndarray, cl_s, cn_s) -> tuple[np.ndarray, np.ndarray]:
+def moments_to_body(alpha: np.ndarray, cl_s: np.ndarray | float,
+                    cn_s: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
     """A roll and yaw moment coefficient pair from stability to body axes at angle of attack
     ``alpha`` (rad). Stability axes are the body axes turned by alpha about y, so body (x, z)
     components go to stability ones by R = [[cos a, sin a], [-sin a, cos a]] and back by R^T
@@ -189,7 +190,8 @@ def moments_to_body(alpha: np.ndarray, cl_s, cn_s) -> tuple[np.ndarray, np.ndarr
     return c * cl_s - s * cn_s, s * cl_s + c * cn_s
 
 
-def rates_to_body(alpha: np.ndarray, lp, lr, np_, nr) -> tuple[np.ndarray, ...]:
+def rates_to_body(alpha: np.ndarray, lp: np.ndarray | float, lr: np.ndarray | float,
+                  np_: np.ndarray | float, nr: np.ndarray | float) -> tuple[np.ndarray, ...]:
     """Rate derivatives [[C_lp, C_lr], [C_np, C_nr]] of stability rates and moments as those
     of body rates and moments: R^T D R (see :func:`moments_to_body`). Returns the body C_lp,
     C_lr, C_np, C_nr."""

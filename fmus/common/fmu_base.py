@@ -32,9 +32,15 @@ import io
 import pickle
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING, TypeVar
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Hashable
+
+_T = TypeVar("_T")
 
 VENDOR_TOOL = "org.awes-cosim"  # VendorAnnotations/Tool of the model descriptions
 
@@ -69,7 +75,7 @@ class AwesSlave(Fmi2Slave):
     author = "awes-cosim developers"
     license = "MIT"
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
         self._units: dict[str, str] = {}
         self._outputs: list[str] = []
@@ -97,7 +103,7 @@ class AwesSlave(Fmi2Slave):
                 return bundled
         return Path(__file__).resolve().parent / "data"
 
-    def cached(self, key, factory):
+    def cached(self, key: Hashable, factory: Callable[[], _T]) -> _T:
         """factory() once per key: data files and tables survive re-setups in init mode."""
         if key not in self._cache:
             self._cache[key] = factory()
@@ -119,7 +125,8 @@ class AwesSlave(Fmi2Slave):
                 "entry module name runs in this process (rebuild with `awes-cosim build`, which "
                 "gives every build its own module names)")
 
-    def declare(self, name: str, causality: str, start, unit: str = "1", description: str = "",
+    def declare(self, name: str, causality: str, start: float | int | bool | str,
+                unit: str = "1", description: str = "",
                 tunable: bool = False, minimum: float | None = None,
                 maximum: float | None = None, positive: bool = False,
                 choices: tuple[str, ...] | None = None) -> None:
@@ -164,21 +171,22 @@ class AwesSlave(Fmi2Slave):
             self._outputs.append(name)
 
     # ------------------------------------------------------------------ FMI life cycle
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+    def setup_experiment(self, start_time: float, stop_time: float | None = None,
+                         tolerance: float | None = None) -> None:
         self.start_time = start_time
 
-    def enter_initialization_mode(self):
+    def enter_initialization_mode(self) -> None:
         self._initializing = True
         self.check_parameters()
         self.setup()
 
-    def exit_initialization_mode(self):
+    def exit_initialization_mode(self) -> None:
         self.check_parameters()
         self.setup()
         self.start()
         self._initializing = False
 
-    def get_real(self, vrs):
+    def get_real(self, vrs: list[int]) -> list[float]:
         if self._initializing:
             self.initial_outputs()
         try:
@@ -188,7 +196,7 @@ class AwesSlave(Fmi2Slave):
         except (KeyError, IndexError, TypeError):
             return super().get_real(vrs)  # raises pythonfmu's error for a non-Real reference
 
-    def set_real(self, vrs, values):
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
         try:
             names = self._real_inputs
             attrs = self.__dict__
@@ -262,7 +270,7 @@ class AwesSlave(Fmi2Slave):
         return SerializedFmuState(bytes(data))
 
     # ------------------------------------------------------------------ model description
-    def to_xml(self, model_options=None) -> Element:
+    def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
         root = super().to_xml(model_options or {})
         variables = root.find("ModelVariables")
         index = {}
@@ -313,7 +321,7 @@ class FmuState:
 
     __slots__ = ("attrs", "cls", "tables")
 
-    def __init__(self, attrs: dict, tables: dict[int, object], cls: str):
+    def __init__(self, attrs: dict, tables: dict[int, object], cls: str) -> None:
         self.attrs, self.tables, self.cls = attrs, tables, cls
 
 
@@ -322,7 +330,7 @@ class SerializedFmuState:
 
     __slots__ = ("data",)
 
-    def __init__(self, data: bytes):
+    def __init__(self, data: bytes) -> None:
         self.data = data
 
     def load(self, slave: AwesSlave) -> dict:
@@ -354,7 +362,7 @@ class SerializedFmuState:
         return unpickler.load()
 
 
-def check_bounds(name: str, value, unit: str, minimum: float | None, maximum: float | None,
+def check_bounds(name: str, value: float, unit: str, minimum: float | None, maximum: float | None,
                  positive: bool = False) -> str:
     """'' if value is within its range, else a one-line reason naming the variable."""
     shown = f"{name} = {value:g}" + ("" if unit == "1" else f" {unit}")

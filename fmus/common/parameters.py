@@ -7,9 +7,13 @@ system structure binds one parameter set (ssp/parameters/airframe.ssv) to both, 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from .aero import DEFAULT_FILE
 from .rotor import RotorLayout, RotorParams
+
+if TYPE_CHECKING:
+    from .fmu_base import AwesSlave
 
 
 @dataclass(frozen=True)
@@ -26,7 +30,7 @@ class Airframe:
     Jxz: float = -0.02
 
 
-def declare_airframe_parameters(slave) -> None:
+def declare_airframe_parameters(slave: AwesSlave) -> None:
     """Wing geometry, inertia (Table 1) and the aerodynamic data file."""
     d = Airframe()
     par = slave.declare
@@ -41,7 +45,7 @@ def declare_airframe_parameters(slave) -> None:
     par("Jxz", "parameter", d.Jxz, "kg.m2", "Product of inertia J_xz (Table 1)")
 
 
-def declare_rotor_parameters(slave) -> None:
+def declare_rotor_parameters(slave: AwesSlave) -> None:
     """Table 2 propeller parameters and the rotor layout."""
     d, lay = RotorParams(), RotorLayout()
     par = slave.declare
@@ -64,7 +68,7 @@ def declare_rotor_parameters(slave) -> None:
         positive=True)
 
 
-def rotor_params(slave) -> RotorParams:
+def rotor_params(slave: AwesSlave) -> RotorParams:
     """RotorParams from the parameters declared by :func:`declare_rotor_parameters`."""
     return RotorParams(slave.rotor_radius, int(slave.rotor_blades), slave.rotor_chord,
                        slave.rotor_theta0, slave.rotor_theta1, slave.rotor_lift_slope,

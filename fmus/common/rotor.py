@@ -28,8 +28,17 @@ import itertools
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Iterable, Sequence
+    from typing import TypeAlias
+
+    from numpy.typing import ArrayLike
+
+    _FloatOrArray: TypeAlias = float | np.ndarray  # plain arithmetic, elementwise on arrays
 
 RPM = 2.0 * math.pi / 60.0  # rad/s per rpm
 
@@ -53,7 +62,9 @@ class RotorParams:
         return math.pi * self.radius**2
 
 
-def blade_element_thrust(vx, vy, vz, v_i, omega, rho, prm: RotorParams):
+def blade_element_thrust(vx: _FloatOrArray, vy: _FloatOrArray, vz: _FloatOrArray,
+                         v_i: _FloatOrArray, omega: _FloatOrArray, rho: _FloatOrArray,
+                         prm: RotorParams) -> _FloatOrArray:
     """Eq (4): T = rho a b c R / 4 [(v_z - v_i) Omega R + 2/3 (Omega R)^2 (th0 + 3/4 th1)
     + (v_x^2 + v_y^2)(th0 + th1/2)]."""
     k = rho * prm.lift_slope * prm.blades * prm.chord * prm.radius / 4.0
@@ -65,13 +76,15 @@ def blade_element_thrust(vx, vy, vz, v_i, omega, rho, prm: RotorParams):
     )
 
 
-def momentum_thrust(vx, vy, vz, v_i, rho, prm: RotorParams):
+def momentum_thrust(vx: _FloatOrArray, vy: _FloatOrArray, vz: _FloatOrArray,
+                    v_i: _FloatOrArray, rho: _FloatOrArray, prm: RotorParams) -> _FloatOrArray:
     """Eqs (2)-(3): T = 2 rho A_p v' v_i with v' = sqrt(v_x^2 + v_y^2 + (v_z - v_i)^2)."""
     v_eff = np.sqrt(vx**2 + vy**2 + (vz - v_i) ** 2)
     return 2.0 * rho * prm.disk_area * v_eff * v_i
 
 
-def solve_rotor(vx, vy, vz, omega, rho, prm: RotorParams, iterations: int = 60):
+def solve_rotor(vx: ArrayLike, vy: ArrayLike, vz: ArrayLike, omega: ArrayLike, rho: ArrayLike,
+                prm: RotorParams, iterations: int = 60) -> tuple[np.ndarray, np.ndarray]:
     """Solve eqs (2)-(4) for (T, v_i) by bisection, elementwise over numpy arrays.
 
     f(v_i) = momentum - blade-element thrust tends to -inf as v_i -> -inf and to +inf as
@@ -85,7 +98,7 @@ def solve_rotor(vx, vy, vz, omega, rho, prm: RotorParams, iterations: int = 60):
     vx, vy, vz, omega, rho = np.broadcast_arrays(*(np.asarray(a, float) for a in
                                                    (vx, vy, vz, omega, rho)))
 
-    def f(v):
+    def f(v: np.ndarray) -> np.ndarray:
         return (momentum_thrust(vx, vy, vz, v, rho, prm)
                 - blade_element_thrust(vx, vy, vz, v, omega, rho, prm))
 
@@ -105,7 +118,9 @@ def solve_rotor(vx, vy, vz, omega, rho, prm: RotorParams, iterations: int = 60):
     return np.where(stopped, 0.0, thrust), np.where(stopped, 0.0, v_i)
 
 
-def rotor_torque(thrust, v_i, vx, vy, vz, omega, rho, prm: RotorParams):
+def rotor_torque(thrust: _FloatOrArray, v_i: _FloatOrArray, vx: _FloatOrArray,
+                 vy: _FloatOrArray, vz: _FloatOrArray, omega: _FloatOrArray, rho: _FloatOrArray,
+                 prm: RotorParams) -> _FloatOrArray:
     """Eq (5) for a spinning rotor (omega > 0; a stopped one has no torque):
     Q = (P_induced + P_profile) / Omega, P_induced = T (v_i - v_z),
     P_profile = rho C_d0 b c Omega R^2 / 8 [(Omega R)^2 + v_x^2 + v_y^2].
@@ -181,7 +196,7 @@ def hub_velocities(v_rel: tuple[float, float, float], rates: tuple[float, float,
 
 # --------------------------------------------------------------------------- lookup tables
 
-def _axis(*parts) -> tuple[float, ...]:
+def _axis(*parts: Iterable[float]) -> tuple[float, ...]:
     return tuple(sorted({round(float(v), 9) for part in parts for v in part}))
 
 
@@ -214,7 +229,7 @@ class RotorTables:
     """
 
     def __init__(self, grid: TableGrid, thrust: np.ndarray, induced: np.ndarray,
-                 params: RotorParams):
+                 params: RotorParams) -> None:
         self.grid = grid
         self.params = params
         axes = grid.axes()
@@ -323,7 +338,7 @@ _LOADED: dict[tuple, RotorTables] = {}  # tables of this process, newest last (r
 _KEEP = 4
 
 
-def _remember(key: tuple, make) -> RotorTables:
+def _remember(key: tuple, make: Callable[[], RotorTables]) -> RotorTables:
     if key not in _LOADED:
         _LOADED[key] = make()
         while len(_LOADED) > _KEEP:
@@ -351,13 +366,16 @@ def load_or_build(path: Path, params: RotorParams) -> RotorTables:
 class RotorSet:
     """The four rotors of one aircraft: tables, layout and eqs (1), (5), (7), (10)."""
 
-    def __init__(self, tables: RotorTables, layout: RotorLayout, edgewise: bool = False):
+    def __init__(self, tables: RotorTables, layout: RotorLayout, edgewise: bool = False) -> None:
         self.tables = tables
         self.params = tables.params
         self.layout = layout
         self.edgewise = edgewise  # add :func:`edgewise_loads` (not in the paper)
 
-    def forces(self, v_rel, rates, omegas, h: float, rho: float):
+    def forces(self, v_rel: tuple[float, float, float], rates: tuple[float, float, float],
+               omegas: Sequence[float], h: float, rho: float
+               ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, float, float],
+                          tuple[float, float]]:
         """Thrusts T_i (N), torques Q_i (N m), the total moment eq (10) + eq (7) (N m) and the
         in-plane force (N, body x and y; zero unless ``edgewise``).
 

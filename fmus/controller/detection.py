@@ -31,7 +31,7 @@ class FirstOrderLowPass:
     1 - exp(-w t) exactly at every sample instant.
     """
 
-    def __init__(self, bandwidth: float, period: float, initial: float = 0.0):
+    def __init__(self, bandwidth: float, period: float, initial: float = 0.0) -> None:
         self.a = math.exp(-bandwidth * period)
         self.y = initial
 
@@ -44,7 +44,7 @@ class FirstOrderLowPass:
 class RateDifferentiator:
     """Angular acceleration estimate: backward difference, then a first-order low-pass."""
 
-    def __init__(self, cutoff: float, period: float):
+    def __init__(self, cutoff: float, period: float) -> None:
         self.period = period
         self.filters = [FirstOrderLowPass(cutoff, period) for _ in range(3)]
         self.last: tuple[float, float, float] | None = None
@@ -91,7 +91,7 @@ class DetectorParams:
 class FaultDetector:
     """Residual filter and threshold lock; call :meth:`update` once per control period."""
 
-    def __init__(self, params: DetectorParams):
+    def __init__(self, params: DetectorParams) -> None:
         self.p = params
         self.differentiator = RateDifferentiator(params.derivative_cutoff, params.period)
         self.filter = FirstOrderLowPass(params.bandwidth, params.period)

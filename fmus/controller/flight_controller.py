@@ -105,7 +105,7 @@ def velocity_from_air_data(airspeed: float, alpha: float, beta: float
 class FlightController:
     """State of the discrete controller; :meth:`update` runs one control period."""
 
-    def __init__(self, params: ControllerParams, aero: AeroData, tables: RotorTables):
+    def __init__(self, params: ControllerParams, aero: AeroData, tables: RotorTables) -> None:
         if params.saturation_mode not in allocation.MODES:
             raise ValueError(f"saturation_mode must be one of {allocation.MODES}")
         self.p = params

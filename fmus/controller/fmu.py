@@ -21,7 +21,7 @@ class Controller(AwesSlave):
 
     description = "Flight controller: orbit guidance, rudder law, winch force loop, AFTC"
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
         d, f, det = ControllerParams(), TractionFrame(), DetectorParams()
         par = self.declare

@@ -17,7 +17,7 @@ class Tether(AwesSlave):
 
     description = "Tether: lumped-mass, N_t nodes, spring-damper segments taut-only, drag"
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
         d = TetherParams()
         par = self.declare

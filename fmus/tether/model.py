@@ -56,7 +56,7 @@ def rest_length_for_tension(chord: float, tension: float, p: TetherParams) -> fl
 class TetherModel:
     """Node positions and velocities (N_t, 3) and one ROS2 step of their dynamics."""
 
-    def __init__(self, params: TetherParams):
+    def __init__(self, params: TetherParams) -> None:
         self.p = params
         n = params.n_nodes
         self.pos = np.zeros((n, 3))
@@ -80,7 +80,9 @@ class TetherModel:
     # ----------------------------------------------------------------- physics
     def segment_forces(self, pos: np.ndarray, vel: np.ndarray, end: np.ndarray,
                        end_vel: np.ndarray, length: float, length_rate: float,
-                       wind: np.ndarray, rho: float):
+                       wind: np.ndarray, rho: float
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                  np.ndarray]:
         """Net force on each node and the end forces.
 
         Returns (F_nodes (N,3), F_aircraft (3,), F_winch (3,), tension (N+1,), unit vectors
@@ -121,7 +123,8 @@ class TetherModel:
         f_winch = f_seg[0] + half[0]
         return nodes, f_aircraft, f_winch, tension, e, L
 
-    def _jacobians(self, tension, e, L, length: float):
+    def _jacobians(self, tension: np.ndarray, e: np.ndarray, L: np.ndarray,
+                   length: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Block-tridiagonal dF/dx and dF/dv (3N x 3N) and dF_N/dp_end (3 x 3).
 
         Every segment contributes its axial stiffness k e e^T and damping c e e^T, slack or not,
@@ -153,7 +156,8 @@ class TetherModel:
         """Mass of each node: one segment's worth of tether (kg)."""
         return self.p.mass_per_length * length / (self.p.n_nodes + 1)
 
-    def forcing_rate(self, tension, e, L, length: float, length_rate: float, K_end,
+    def forcing_rate(self, tension: np.ndarray, e: np.ndarray, L: np.ndarray, length: float,
+                     length_rate: float, K_end: np.ndarray,
                      end_vel: np.ndarray) -> np.ndarray:
         """dF/dt (3N,) at fixed node states: the changing rest length (dT/dl_t l_t_dot along
         each taut segment) and the moving aircraft end (K_end v_end on the last node).
@@ -209,7 +213,9 @@ class TetherModel:
             self.pos = x + dt * (1.5 * k1x + 0.5 * k2x).reshape(-1, 3)
             self.vel = v + dt * (1.5 * k1v + 0.5 * k2v).reshape(-1, 3)
 
-    def end_forces(self, end, end_vel, length, length_rate, wind, rho):
+    def end_forces(self, end: np.ndarray, end_vel: np.ndarray, length: float,
+                   length_rate: float, wind: np.ndarray,
+                   rho: float) -> tuple[np.ndarray, np.ndarray]:
         """(F_aircraft, F_winch) at the current node state: the end segments only."""
         p = self.p
         seg = p.n_nodes + 1
@@ -236,7 +242,8 @@ class TetherModel:
             out.append(f)
         return out[0], out[1]
 
-    def energy(self, end, length: float, lengths: np.ndarray | None = None) -> float:
+    def energy(self, end: np.ndarray, length: float,
+               lengths: np.ndarray | None = None) -> float:
         """Kinetic + gravitational + elastic energy (J, ground datum): the nodes, the springs, and
         the weight of the half segment lumped into the aircraft end (its kinetic energy moves
         with the aircraft and is not counted here)."""

@@ -11,7 +11,7 @@ class Winch(AwesSlave):
 
     description = "Winch: first-order reel-out speed loop and reeled-out length"
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
         self.declare("tau", "parameter", 0.16, "s", "Closed-loop time constant tau_w (Table 1)",
                      positive=True)

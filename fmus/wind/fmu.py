@@ -11,7 +11,7 @@ class Wind(AwesSlave):
 
     description = "Wind: mean along X plus a seeded, bounded perturbation on three axes"
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
         self.declare("mean_speed", "parameter", 12.0, "m/s", "Mean wind speed along X",
                      minimum=0.0)

@@ -19,7 +19,7 @@ class WindField:
     """W_s(t) in frame A (m/s)."""
 
     def __init__(self, mean_speed: float, turbulence: float, seed: int,
-                 gust_interval: float = 1.0):
+                 gust_interval: float = 1.0) -> None:
         if gust_interval <= 0.0:
             raise ValueError("gust_interval must be positive")
         self.mean_speed = float(mean_speed)
