@@ -5,8 +5,9 @@ its 200 m tether (the tension gives the centripetal force), in still air, with t
 damping and drag off and the winch held (K_winch = 0): the continuous system conserves energy,
 so any drift is the co-simulation's. Compares holding the aircraft end still
 over a step (zero-order hold) with moving it along the aircraft's velocity, for Gauss-Seidel and
-Jacobi, at 10 ms and 5 ms. Prints the energy change over 60 s relative to the initial kinetic
-energy of the aircraft.
+Jacobi, at 10 ms and 5 ms; then the extrapolated Gauss-Seidel coupling at 10 to 1.25 ms with the
+tether's own sub-step held, to show the drift converging with the step. Prints the energy change
+over 60 s relative to the initial kinetic energy of the aircraft (about 90 s in all).
 
     python benchmarks/coupling_energy.py
 """
@@ -21,6 +22,7 @@ OVERRIDES = ["aircraft.aero_enabled=false", "aircraft.rotors_enabled=false", "ai
              "tether.g=0", "tether.drag_enabled=false", "tether.damping=0",
              "tether.initial_tension=29", "controller.k_winch=0",
              "controller.aftc_enabled=false", "wind.mean_speed=0", "wind.turbulence=0"]
+SUBSTEP = 0.000625  # s, the tether's ROS2 step in the convergence table
 
 
 def total_energy(res: np.ndarray) -> np.ndarray:
@@ -28,23 +30,43 @@ def total_energy(res: np.ndarray) -> np.ndarray:
     return 0.5 * 4.778 * v2 + res["tether.energy"]
 
 
+def drift(step: float, algorithm: str = "gauss-seidel", extrapolate: bool = True,
+          substeps: int = 1) -> tuple[float, float]:
+    """Energy change over the 60 s and its largest excursion, relative to the initial kinetic
+    energy of the aircraft."""
+    r = simulate(fault="none", stop_time=60.0, stop_on_ground=False, step=step,
+                 algorithm=algorithm,
+                 overrides=[*OVERRIDES, f"tether.extrapolate_end={extrapolate}",
+                            f"tether.substeps={substeps}"],
+                 plots=False, progress=False, keep_files=False)
+    res = r.results
+    e = total_energy(res)
+    ke0 = 0.5 * 4.778 * (res["aircraft.vx"][0] ** 2 + res["aircraft.vy"][0] ** 2
+                         + res["aircraft.vz"][0] ** 2)
+    return (e[-1] - e[0]) / ke0, np.abs(e - e[0]).max() / ke0
+
+
 def main() -> None:
+    print("aircraft end held or extrapolated, one tether sub-step per communication step (the "
+          "system's)")
     print(f"{'algorithm':13s} {'end motion':12s} {'step':>6s} {'dE(60 s)/KE0':>13s} "
           f"{'max |dE|/KE0':>13s}")
     for algorithm in ("gauss-seidel", "jacobi"):
         for extrapolate in (True, False):
             for step in (0.01, 0.005):
-                r = simulate(fault="none", stop_time=60.0, stop_on_ground=False, step=step,
-                             algorithm=algorithm,
-                             overrides=[*OVERRIDES, f"tether.extrapolate_end={extrapolate}"],
-                             plots=False, progress=False, keep_files=False)
-                res = r.results
-                e = total_energy(res)
-                ke0 = 0.5 * 4.778 * (res["aircraft.vx"][0] ** 2 + res["aircraft.vy"][0] ** 2
-                                     + res["aircraft.vz"][0] ** 2)
+                de, worst = drift(step, algorithm, extrapolate)
                 print(f"{algorithm:13s} {'extrapolated' if extrapolate else 'held (ZOH)':12s} "
-                      f"{step * 1000:4.0f}ms {(e[-1] - e[0]) / ke0:+13.2e} "
-                      f"{np.abs(e - e[0]).max() / ke0:13.2e}")
+                      f"{step * 1000:4.0f}ms {de:+13.2e} {worst:13.2e}")
+    print("\nconvergence with the communication step: Gauss-Seidel, end extrapolated, the "
+          f"tether's sub-step held at {SUBSTEP * 1000:g} ms")
+    print(f"{'step':>7s} {'substeps':>8s} {'dE(60 s)/KE0':>13s} {'change':>10s}")
+    before = None
+    for step in (0.01, 0.005, 0.0025, 0.00125):
+        n = round(step / SUBSTEP)
+        de, _ = drift(step, substeps=n)
+        change = "" if before is None else f"{de - before:+10.2e}"
+        print(f"{step * 1000:5.2f}ms {n:8d} {de:+13.2e} {change}")
+        before = de
 
 
 if __name__ == "__main__":
