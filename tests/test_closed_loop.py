@@ -6,6 +6,7 @@ These are whole-system runs (about 8 s each on one core); fixtures share them ac
 from __future__ import annotations
 
 import filecmp
+import itertools
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -116,6 +117,26 @@ def test_the_breakdown_moment_terms_add_up_to_the_aircraft_moments(faults, doc_s
             applied = float(res[f"aircraft.aero_moment_{axis}"][sel].mean())
             assert total == pytest.approx(applied, rel=1e-3, abs=1e-3)
     assert terms["aftc"]["n_surfaces"] == 0.0 and terms["aftc"]["n_rotors"] > 0.0
+
+
+def test_the_closed_loop_converges_with_the_communication_step(built):
+    """Halving the communication step (10, 5, 2.5 ms; the tether's sub-step held at 1.25 ms, the
+    controller at its 10 ms period) moves the aircraft less each time: no FMU's dynamics is tied
+    to the number of steps (benchmarks/step_convergence.py prints the full table)."""
+    ends = []
+    for step in (0.01, 0.005, 0.0025):
+        r = simulate(fault="none", stop_time=3.0, step=step, plots=False, progress=False,
+                     keep_files=False,
+                     overrides=[f"tether.substeps={round(step / 0.00125)}"])
+        res = r.results
+        assert res["time"][-1] == pytest.approx(3.0)
+        ends.append((np.array([res[f"aircraft.{a}"][-1] for a in "xyz"]),
+                     res["tether.ground_force"][-1]))
+    moves = [float(np.linalg.norm(a[0] - b[0])) for a, b in itertools.pairwise(ends)]
+    forces = [abs(a[1] - b[1]) for a, b in itertools.pairwise(ends)]
+    assert moves[0] < 0.5 and forces[0] < 2.0, (moves, forces)  # 10 ms is close already
+    assert moves[0] > 1.4 * moves[1] > 1e-6, moves  # 2 for first order
+    assert forces[0] > 1.2 * forces[1], forces
 
 
 @pytest.mark.parametrize("wind", [8.0, 14.0])

@@ -1,0 +1,70 @@
+"""Convergence of the closed loop with the communication step.
+
+Flies the reference system without a fault (12 m/s, the paper's perturbation, seed 1) for
+--stop-time seconds at communication steps of 10, 5, 2.5, 1.25 and 0.625 ms, with the tether's
+ROS2 sub-step held at 0.625 ms and the controller at its own 10 ms sample period in every run,
+so what changes is the coupling alone: how long each FMU holds its inputs. Prints, at the end of
+the run, how far the aircraft's position and the ground tether force move when the step is
+halved, and the ratio of successive changes (2 for first order), for the aircraft end of the
+tether extrapolated (the system's setting) and held.
+
+    python benchmarks/step_convergence.py [--stop-time 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from orchestrator import simulate
+
+STEPS = (0.01, 0.005, 0.0025, 0.00125, 0.000625)
+SUBSTEP = 0.000625  # s, the tether's ROS2 step in every run
+
+
+def final_state(step: float, stop_time: float, extrapolate: bool) -> tuple[np.ndarray, float]:
+    """Aircraft position (m, frame A) and ground tether force (N) at ``stop_time``."""
+    r = simulate(fault="none", stop_time=stop_time, step=step,
+                 overrides=[f"tether.substeps={round(step / SUBSTEP)}",
+                            f"tether.extrapolate_end={extrapolate}"],
+                 plots=False, progress=False, keep_files=False)
+    res = r.results
+    if r.summary["status"] != "completed" or abs(res["time"][-1] - stop_time) > 1e-9:
+        raise SystemExit(f"the run at {step * 1000:g} ms ended at {res['time'][-1]:g} s: "
+                         f"{r.summary.get('error')}")
+    return (np.array([res[f"aircraft.{a}"][-1] for a in "xyz"]),
+            float(res["tether.ground_force"][-1]))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--stop-time", type=float, default=20.0)
+    args = parser.parse_args()
+    for extrapolate in (True, False):
+        print(f"\naircraft end {'extrapolated' if extrapolate else 'held (ZOH)'}, "
+              f"{args.stop_time:g} s, change when the step is halved")
+        print(f"{'step':>8s} {'position (m)':>13s} {'ratio':>6s} {'force (N)':>10s} "
+              f"{'ratio':>6s} {'wall (s)':>9s}")
+        before, changes = None, None
+        for step in STEPS:
+            t0 = time.perf_counter()
+            now = final_state(step, args.stop_time, extrapolate)
+            wall = time.perf_counter() - t0
+            row = f"{step * 1000:6.3f}ms"
+            if before is None:
+                row += f" {'':>13s} {'':>6s} {'':>10s} {'':>6s}"
+            else:
+                dp = float(np.linalg.norm(now[0] - before[0]))
+                df = abs(now[1] - before[1])
+                rp = f"{changes[0] / dp:6.2f}" if changes else ""
+                rf = f"{changes[1] / df:6.2f}" if changes else ""
+                row += f" {dp:13.4f} {rp:>6s} {df:10.3f} {rf:>6s}"
+                changes = (dp, df)
+            print(f"{row} {wall:9.1f}", flush=True)
+            before = now
+
+
+if __name__ == "__main__":
+    main()
