@@ -16,7 +16,7 @@ import os
 import shutil
 import signal
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -34,7 +34,7 @@ from .summary import distance_to_reference, summarize
 if TYPE_CHECKING:
     from types import FrameType
 
-    from fmpy.model_description import ScalarVariable
+    from fmpy.model_description import ModelDescription, ScalarVariable
 
 DEFAULT_VARIANT = "SystemStructure"
 DEFAULT_FAULT_TIME = 35.0  # s, the paper's: the bottom of a loop
@@ -337,11 +337,15 @@ class _Described:
     """A component as its model description gives it: what _param and master_options read of
     a Slave (its variables by name, the description), for checks before any FMU is loaded."""
 
-    variables: dict
-    md: object
+    variables: dict[str, ScalarVariable]
+    md: ModelDescription
 
 
-def _param(params: dict, comp: str, name: str, slaves: dict[str, Slave],
+Components = Mapping[str, "Slave | _Described"]
+"""Loaded slaves, or model descriptions before any FMU is loaded: what the checks read."""
+
+
+def _param(params: dict, comp: str, name: str, slaves: Components,
            default: object = None) -> Any:
     if name in params.get(comp, {}):
         return params[comp][name]
@@ -370,7 +374,7 @@ def _step_origin(opt: RunOptions, source: Path, mopt: MasterOptions) -> str:
 
 
 def master_options(opt: RunOptions, structure: ssp.SystemStructure,
-                   slaves: dict[str, Slave]) -> MasterOptions:
+                   slaves: Components) -> MasterOptions:
     """The master's step, times, algorithm and order: the options', else the structure's
     (its DefaultExperiment and master annotation), else the defaults; UsageError if bad."""
     m = structure.master
@@ -851,7 +855,7 @@ def _write_failure(out_dir: Path, error: str, sim_time: float, wall: float) -> N
         indent=2) + "\n")
 
 
-def scheduled_fault(events: list[scen.Event], params: dict, slaves: dict[str, Slave],
+def scheduled_fault(events: list[scen.Event], params: dict, slaves: Components,
                     start_time: float, origins: dict | None = None) -> dict | None:
     """The rudder fault a run is given, from wherever it comes: the input set from the start
     (``--set``, a parameter set), else the first event that sets aircraft.rudder_stuck
@@ -893,7 +897,7 @@ def _fault_events(opt: RunOptions, stop_time: float) -> list[scen.Event]:
 
 
 def _check_run(mopt: MasterOptions, fault: dict | None, params: dict,
-               slaves: dict[str, Slave], step_origin: str, events: list[scen.Event]) -> None:
+               slaves: Components, step_origin: str, events: list[scen.Event]) -> None:
     """What would only fail once the FMUs run: a stuck angle beyond the rudder's travel (the
     fault's, or one an event sets later), a fault after the end, a communication step longer
     than the controller's sample period, an event too late to act."""
