@@ -6,8 +6,9 @@ damping and drag off and the winch held (K_winch = 0): the continuous system con
 so any drift is the co-simulation's. Compares holding the aircraft end still
 over a step (zero-order hold) with moving it along the aircraft's velocity, for Gauss-Seidel and
 Jacobi, at 10 ms and 5 ms; then the extrapolated Gauss-Seidel coupling at 10 to 1.25 ms with the
-tether's own sub-step held, to show the drift converging with the step. Prints the energy change
-over 60 s relative to the initial kinetic energy of the aircraft (about 90 s in all).
+tether's own sub-step held, to show the drift converging with the step; then the tether's mean
+force over the step (tether.average_force) at 10 ms by sub-step. Prints the energy change over
+60 s relative to the initial kinetic energy of the aircraft (about 2 min in all).
 
     python benchmarks/coupling_energy.py
 """
@@ -31,13 +32,13 @@ def total_energy(res: np.ndarray) -> np.ndarray:
 
 
 def drift(step: float, algorithm: str = "gauss-seidel", extrapolate: bool = True,
-          substeps: int = 1) -> tuple[float, float]:
+          substeps: int = 1, average: bool = False) -> tuple[float, float]:
     """Energy change over the 60 s and its largest excursion, relative to the initial kinetic
     energy of the aircraft."""
     r = simulate(fault="none", stop_time=60.0, stop_on_ground=False, step=step,
                  algorithm=algorithm,
                  overrides=[*OVERRIDES, f"tether.extrapolate_end={extrapolate}",
-                            f"tether.substeps={substeps}"],
+                            f"tether.substeps={substeps}", f"tether.average_force={average}"],
                  plots=False, progress=False, keep_files=False)
     res = r.results
     e = total_energy(res)
@@ -67,6 +68,11 @@ def main() -> None:
         change = "" if before is None else f"{de - before:+10.2e}"
         print(f"{step * 1000:5.2f}ms {n:8d} {de:+13.2e} {change}")
         before = de
+    print("\nthe tether's mean force over the step (tether.average_force), 10 ms, by sub-step")
+    print(f"{'substeps':>8s} {'sub-step':>9s} {'dE(60 s)/KE0':>13s}")
+    for n in (1, 2, 4, 8):
+        de, _ = drift(0.01, substeps=n, average=True)
+        print(f"{n:8d} {10 / n:7.2f}ms {de:+13.2e}")
 
 
 if __name__ == "__main__":

@@ -6,7 +6,8 @@ ROS2 sub-step held at 0.625 ms and the controller at its own 10 ms sample period
 so what changes is the coupling alone: how long each FMU holds its inputs. Prints, at the end of
 the run, how far the aircraft's position and the ground tether force move when the step is
 halved, and the ratio of successive changes (2 for first order), for the aircraft end of the
-tether extrapolated (the system's setting) and held.
+tether extrapolated (the system's setting) and held, and for the tether publishing the mean force
+over the step (tether.average_force) instead of its value at the end of the step.
 
     python benchmarks/step_convergence.py [--stop-time 20]
 """
@@ -24,11 +25,13 @@ STEPS = (0.01, 0.005, 0.0025, 0.00125, 0.000625)
 SUBSTEP = 0.000625  # s, the tether's ROS2 step in every run
 
 
-def final_state(step: float, stop_time: float, extrapolate: bool) -> tuple[np.ndarray, float]:
+def final_state(step: float, stop_time: float, extrapolate: bool,
+                average: bool) -> tuple[np.ndarray, float]:
     """Aircraft position (m, frame A) and ground tether force (N) at ``stop_time``."""
     r = simulate(fault="none", stop_time=stop_time, step=step,
                  overrides=[f"tether.substeps={round(step / SUBSTEP)}",
-                            f"tether.extrapolate_end={extrapolate}"],
+                            f"tether.extrapolate_end={extrapolate}",
+                            f"tether.average_force={average}"],
                  plots=False, progress=False, keep_files=False)
     res = r.results
     if r.summary["status"] != "completed" or abs(res["time"][-1] - stop_time) > 1e-9:
@@ -42,15 +45,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stop-time", type=float, default=20.0)
     args = parser.parse_args()
-    for extrapolate in (True, False):
-        print(f"\naircraft end {'extrapolated' if extrapolate else 'held (ZOH)'}, "
+    for extrapolate, average in ((True, False), (False, False), (True, True)):
+        print(f"\naircraft end {'extrapolated' if extrapolate else 'held (ZOH)'}, force "
+              f"{'mean over the step' if average else 'at the end of the step'}, "
               f"{args.stop_time:g} s, change when the step is halved")
         print(f"{'step':>8s} {'position (m)':>13s} {'ratio':>6s} {'force (N)':>10s} "
               f"{'ratio':>6s} {'wall (s)':>9s}")
         before, changes = None, None
         for step in STEPS:
             t0 = time.perf_counter()
-            now = final_state(step, args.stop_time, extrapolate)
+            now = final_state(step, args.stop_time, extrapolate, average)
             wall = time.perf_counter() - t0
             row = f"{step * 1000:6.3f}ms"
             if before is None:

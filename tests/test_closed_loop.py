@@ -119,24 +119,33 @@ def test_the_breakdown_moment_terms_add_up_to_the_aircraft_moments(faults, doc_s
     assert terms["aftc"]["n_surfaces"] == 0.0 and terms["aftc"]["n_rotors"] > 0.0
 
 
-def test_the_closed_loop_converges_with_the_communication_step(built):
+@pytest.mark.parametrize("average", [False, True])
+def test_the_closed_loop_converges_with_the_communication_step(built, average):
     """Halving the communication step (10, 5, 2.5 ms; the tether's sub-step held at 1.25 ms, the
     controller at its 10 ms period) moves the aircraft less each time: no FMU's dynamics is tied
-    to the number of steps (benchmarks/step_convergence.py prints the full table)."""
+    to the number of steps. With the tether's end-of-step force (the default) the moves shrink
+    more slowly than first order; with its mean over the step (tether.average_force) at least
+    at first order and four times smaller (benchmarks/step_convergence.py: the full table)."""
     ends = []
     for step in (0.01, 0.005, 0.0025):
         r = simulate(fault="none", stop_time=3.0, step=step, plots=False, progress=False,
                      keep_files=False,
-                     overrides=[f"tether.substeps={round(step / 0.00125)}"])
+                     overrides=[f"tether.substeps={round(step / 0.00125)}",
+                                f"tether.average_force={str(average).lower()}"])
         res = r.results
         assert res["time"][-1] == pytest.approx(3.0)
         ends.append((np.array([res[f"aircraft.{a}"][-1] for a in "xyz"]),
                      res["tether.ground_force"][-1]))
     moves = [float(np.linalg.norm(a[0] - b[0])) for a, b in itertools.pairwise(ends)]
     forces = [abs(a[1] - b[1]) for a, b in itertools.pairwise(ends)]
-    assert moves[0] < 0.5 and forces[0] < 2.0, (moves, forces)  # 10 ms is close already
-    assert moves[0] > 1.4 * moves[1] > 1e-6, moves  # 2 for first order
-    assert forces[0] > 1.2 * forces[1], forces
+    if average:
+        assert moves[0] < 0.04 and forces[0] < 0.3, (moves, forces)  # 0.109 m, 0.78 N without
+        assert moves[0] > 2.0 * moves[1] > 1e-6, moves
+        assert forces[0] > 2.0 * forces[1], forces
+    else:
+        assert moves[0] < 0.5 and forces[0] < 2.0, (moves, forces)  # 10 ms is close already
+        assert moves[0] > 1.4 * moves[1] > 1e-6, moves  # 2 for first order
+        assert forces[0] > 1.2 * forces[1], forces
 
 
 @pytest.mark.parametrize("wind", [8.0, 14.0])

@@ -379,6 +379,45 @@ def test_internal_step_converges_at_second_order():
     assert min(ratios) > 2.5, ratios  # 2^2 = 4 for second order, 2 for first order
 
 
+def test_the_mean_force_is_the_impulse_the_aircraft_end_received():
+    """step(mean_force=True) returns (1/h) of the integral of the force on the aircraft over the
+    step (the nodes' momentum balance), converging at second order in the sub-step to a
+    256-point quadrature of the end force over the same end motion; the end-of-step value, the
+    default output, misses the transient that the step's new end velocity sets off."""
+    import copy
+
+    p = TetherParams()
+    length0 = rest_length_for_tension(R_SPHERE, 700.0, p)
+    model = TetherModel(p)
+    model.straight(*circle_motion(0.0))
+    for k in range(250):  # 2.5 s on the loop, so the tether has its shape
+        end, vel = circle_motion(k * H_COMM)
+        model.step(H_COMM, end, vel, length0 + REEL_SPEED * k * H_COMM, REEL_SPEED, WIND, RHO, 4)
+    end, vel = circle_motion(2.5)
+    length = length0 + REEL_SPEED * 2.5
+
+    def at(m: TetherModel, t: float) -> np.ndarray:  # force on the aircraft, end moving linearly
+        return m.end_forces(end + t * vel, vel, length + t * REEL_SPEED, REEL_SPEED, WIND, RHO)[0]
+
+    fine, n = copy.deepcopy(model), 256
+    dt = H_COMM / n
+    samples = [at(fine, 0.0)]
+    for j in range(n):
+        fine.step(dt, end + j * dt * vel, vel, length + j * dt * REEL_SPEED, REEL_SPEED, WIND,
+                  RHO, 1)
+        samples.append(at(fine, (j + 1) * dt))
+    impulse = np.trapezoid(np.array(samples), dx=dt, axis=0)
+    errors = {}
+    for substeps in (4, 16):
+        m = copy.deepcopy(model)
+        mean = m.step(H_COMM, end, vel, length, REEL_SPEED, WIND, RHO, substeps, mean_force=True)
+        errors[substeps] = float(np.abs(mean - impulse / H_COMM).max())
+        end_value = at(m, H_COMM)
+        assert float(np.abs(end_value - impulse / H_COMM).max()) > 2.0  # of ~800 N
+    assert errors[16] < 0.2 and errors[4] > 3.0 * errors[16], errors
+    assert copy.deepcopy(model).step(H_COMM, end, vel, length, REEL_SPEED, WIND, RHO, 4) is None
+
+
 def test_end_extrapolation_beats_zero_order_hold():
     """Moving the end along its velocity within a step is more accurate than holding it still."""
     # reference: the exact end motion, sampled 32 times finer (its end-position error, a h^2 / 2,

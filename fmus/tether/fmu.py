@@ -41,6 +41,10 @@ class Tether(AwesSlave):
                         "(false: hold it, zero-order hold)")
         par("substeps", "parameter", 1, description="ROS2 sub-steps per communication step",
             minimum=1)
+        par("average_force", "parameter", False,
+            description="Publish the mean force on the aircraft over the step (the impulse the "
+                        "tether gave it) instead of its value at the end of the step; wants "
+                        "sub-steps of 2.5 ms or less")
         par("initial_tension", "parameter", 700.0, "N",
             "Tension of the straight initial tether; sets the initial length", positive=True)
         for axis, value in zip("xyz", (180.0, 0.0, -100.0), strict=True):
@@ -148,7 +152,11 @@ class Tether(AwesSlave):
         end, vel = self._end()
         wind = np.array([self.wind_x, self.wind_y, self.wind_z])
         length = self.length0 + self.reeled_out
-        self.model.step(step_size, end, vel, length, self.reel_speed, wind, density(-end[2]),
-                        max(1, int(self.substeps)))
+        mean = self.model.step(step_size, end, vel, length, self.reel_speed, wind,
+                               density(-end[2]), max(1, int(self.substeps)),
+                               mean_force=bool(self.average_force))
         self._publish(step_size)
+        if mean is not None:  # what the aircraft holds over its step (the tether steps first)
+            self.force_x, self.force_y, self.force_z = (float(v) for v in mean)
+            self.aircraft_force = float(np.linalg.norm(mean))
         return True

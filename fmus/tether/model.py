@@ -173,8 +173,17 @@ class TetherModel:
         return F_t.reshape(-1)
 
     def step(self, h: float, end: np.ndarray, end_vel: np.ndarray, length: float,
-             length_rate: float, wind: np.ndarray, rho: float, substeps: int) -> None:
+             length_rate: float, wind: np.ndarray, rho: float, substeps: int,
+             mean_force: bool = False) -> np.ndarray | None:
         """Advance the nodes over a communication step h (aircraft end and length move linearly).
+
+        With ``mean_force``, returns the mean force on the aircraft over the step (N, frame A):
+        the impulse the aircraft end gave the nodes, from their momentum balance (the nodes'
+        momentum gain under m(l) dv/dt = F, less the impulse of the other forces on them,
+        trapezoid over the sub-steps: ground segment, weight, drag). The force at the end of the
+        step is not that mean: every communication point's jump of the end velocity (a h) sets
+        off a transient in the stiff, heavily damped end segments that is over before the step
+        ends, so the end value misses part of the impulse (docs/results.md, convergence).
 
         The Jacobian and the ROS2 iteration matrix are formed once per call and reused by every
         sub-step: ROS2 keeps its order with any Jacobian approximation (a W-method), and over
@@ -186,8 +195,9 @@ class TetherModel:
         move = 1.0 if self.p.extrapolate_end else 0.0
         gh = GAMMA * dt
         m = self.node_mass(length)
-        F, _, _, tension, e, L = self.segment_forces(self.pos, self.vel, end, end_vel, length,
-                                                     length_rate, wind, rho)
+        F, fa, _, tension, e, L = self.segment_forces(self.pos, self.vel, end, end_vel, length,
+                                                      length_rate, wind, rho)
+        others, gain = [], np.zeros(3)  # for mean_force
         K, C, K_end = self._jacobians(tension, e, L, length)
         A_inv = np.linalg.inv(m * np.eye(3 * self.p.n_nodes) - gh * C - gh * gh * K)
         F_t = self.forcing_rate(tension, e, L, length, length_rate, K_end, move * end_vel)
@@ -197,8 +207,10 @@ class TetherModel:
             l1 = l0 + dt * length_rate
             x, v = self.pos, self.vel
             if s:
-                F, *_ = self.segment_forces(x, v, end + move * t0 * end_vel, end_vel, l0,
-                                            length_rate, wind, rho)
+                F, fa, *_ = self.segment_forces(x, v, end + move * t0 * end_vel, end_vel, l0,
+                                                length_rate, wind, rho)
+            if mean_force:
+                others.append(F.sum(axis=0) + fa)  # on the nodes, but the aircraft end's
             vflat = v.reshape(-1)
             k1v = A_inv @ (F.reshape(-1) + gh * (K @ vflat) + gh * F_t)
             k1x = vflat + gh * k1v
@@ -212,6 +224,15 @@ class TetherModel:
             k2x = rx + gh * k2v
             self.pos = x + dt * (1.5 * k1x + 0.5 * k2x).reshape(-1, 3)
             self.vel = v + dt * (1.5 * k1v + 0.5 * k2v).reshape(-1, 3)
+            if mean_force:
+                gain += 0.5 * (self.node_mass(l0) + self.node_mass(l1)) * (self.vel - v).sum(0)
+        if not mean_force:
+            return None
+        F, fa, *_ = self.segment_forces(self.pos, self.vel, end + move * h * end_vel, end_vel,
+                                        length + h * length_rate, length_rate, wind, rho)
+        others.append(F.sum(axis=0) + fa)
+        impulse = dt * (np.sum(others, axis=0) - 0.5 * (others[0] + others[-1]))
+        return (impulse - gain) / h
 
     def end_forces(self, end: np.ndarray, end_vel: np.ndarray, length: float,
                    length_rate: float, wind: np.ndarray,
