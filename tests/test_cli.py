@@ -453,9 +453,12 @@ def test_a_signal_stops_a_run_between_steps_with_its_results(built, tmp_path, si
     second signal at once (which raises where it lands, for an FMU that hangs) still ends it as
     interrupted."""
     out = tmp_path / "r"
+    # SIGINT at its default in the child, as in a terminal: a test run started as a background
+    # job (`pytest &`) has it ignored, and the run rightly keeps an ignored SIGINT ignored
     proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", "--stop-time",
                              "60", "--quiet", "--no-plots", "--out", str(out)],
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     results = out / "results.csv"
     _signal_when(proc, lambda: results.exists() and results.stat().st_size > 100_000, sig)
     if twice:
