@@ -132,11 +132,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .simulation import DEFAULT_VARIANT, RunOptions, UsageError, simulate
+    from .simulation import DEFAULT_VARIANT, RunOptions, simulate, variant_with_file
 
     if args.variant is not None and args.structure:  # also the default variant, named
-        raise UsageError(f"--variant {args.variant}: a structure file is given too "
-                         f"({args.structure}); a variant names a built system instead of one")
+        raise variant_with_file(args.variant, args.structure)
     opt = RunOptions(
         structure=args.structure, variant=args.variant or DEFAULT_VARIANT,
         stop_time=args.stop_time, step=args.step, algorithm=args.algorithm,

@@ -196,12 +196,17 @@ def _stale(target: Path) -> bool:
     return target.stat().st_mtime < newest
 
 
+def variant_with_file(variant: str, structure: str | os.PathLike) -> UsageError:
+    """The error for a variant given beside a structure file."""
+    return UsageError(f"--variant {variant}: a structure file is given too ({structure}); a "
+                      "variant names a built system instead of one")
+
+
 def resolve_structure(opt: RunOptions) -> Path:
     """The structure file to run, building FMUs and archives first when they are missing."""
     if opt.structure:
         if opt.variant != DEFAULT_VARIANT:
-            raise UsageError(f"--variant {opt.variant}: a structure file is given too "
-                             f"({opt.structure}); a variant names a built system instead of one")
+            raise variant_with_file(opt.variant, opt.structure)
         return Path(opt.structure)
     target = BUILD_DIR / "ssp" / f"{opt.variant}.ssp"
     if not (SSP_SOURCE / f"{opt.variant}.ssd").exists():

@@ -197,7 +197,8 @@ class TetherModel:
         m = self.node_mass(length)
         F, fa, _, tension, e, L = self.segment_forces(self.pos, self.vel, end, end_vel, length,
                                                       length_rate, wind, rho)
-        others, gain = [], np.zeros(3)  # for mean_force
+        others: list[np.ndarray] = []  # mean_force: the other forces at the sub-step points
+        gain = np.zeros(3) if mean_force else None  # and the nodes' momentum gain
         K, C, K_end = self._jacobians(tension, e, L, length)
         A_inv = np.linalg.inv(m * np.eye(3 * self.p.n_nodes) - gh * C - gh * gh * K)
         F_t = self.forcing_rate(tension, e, L, length, length_rate, K_end, move * end_vel)
