@@ -6,6 +6,7 @@ aircraft, F_winch on the winch.
 
 from __future__ import annotations
 
+import copy
 import itertools
 import math
 
@@ -384,8 +385,6 @@ def test_the_mean_force_is_the_impulse_the_aircraft_end_received():
     step (the nodes' momentum balance), converging at second order in the sub-step to a
     256-point quadrature of the end force over the same end motion; the end-of-step value, the
     default output, misses the transient that the step's new end velocity sets off."""
-    import copy
-
     p = TetherParams()
     length0 = rest_length_for_tension(R_SPHERE, 700.0, p)
     model = TetherModel(p)
