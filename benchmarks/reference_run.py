@@ -76,4 +76,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    from orchestrator.cli import exit_now
+
     main()
+    exit_now(0)  # past the teardown, where pythonfmu now and then crashes (cli.exit_now)

@@ -184,4 +184,7 @@ def report(overrides: list[str]) -> None:
 
 
 if __name__ == "__main__":
+    from orchestrator.cli import exit_now
+
     main()
+    exit_now(0)  # past the teardown, where pythonfmu now and then crashes (cli.exit_now)
