@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .cli import add_study_options, positive
+from .cli import add_cluster_options, add_study_options, positive
 from .parallel import check_environment, dask_client, environment, run_one, system_archive
 from .simulation import Branches
 from .ssp import content_digest, parse_replacements
@@ -240,13 +240,15 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                  stop_time: float = 70.0, fault_after: float = 30.0,
                  no_aftc_too: bool = False, progress: bool = True, structure: str | None = None,
                  replace: tuple[str, ...] = (), overrides: tuple[str, ...] = (),
-                 fault_value_max: float = 0.0,
+                 fault_value_max: float = 0.0, scheduler_file: str | None = None,
                  log: Callable[[str], None] = print) -> list[dict]:
     """Run (or resume) a campaign; rows stream into ``out/campaign.csv``. Returns every row the
     table holds (also rows beyond ``runs`` from an earlier, larger call), as the summary and plot
     describe them; a resume is announced through ``log``.
 
-    ``structure`` and ``replace`` run it on another system than the built reference one;
+    ``scheduler`` (an address) or ``scheduler_file`` run it on a Dask cluster, else on a
+    LocalCluster of ``workers``. ``structure`` and ``replace`` run it on another system than
+    the built reference one;
     ``overrides`` (--set COMPONENT.PARAMETER=VALUE) apply to every run; the rudder sticks at
     an angle drawn uniform in +/-``fault_value_max`` deg (0: at 0 deg, the paper's fault).
     """
@@ -304,7 +306,8 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
     if not new_file:
         log(resume_line(table, runs, done))
     # the cluster first: a scheduler that cannot be reached leaves --out as it was
-    with (dask_client(workers, scheduler) if todo else contextlib.nullcontext()) as client:
+    with (dask_client(workers, scheduler, scheduler_file) if todo
+          else contextlib.nullcontext()) as client:
         out.mkdir(parents=True, exist_ok=True)
         settings_file.write_text(json.dumps(settings, indent=2) + "\n")
         bar = _Bar(len(todo), enabled=progress)
@@ -533,10 +536,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "campaign_summary.json and campaign.png describe every row the table holds; "
                     "rerun with the same settings and --out to resume.")
     p.add_argument("--runs", type=positive(int), default=40, metavar="N", help="rows (default 40)")
-    p.add_argument("--workers", type=positive(int), default=2, metavar="N",
-                   help="local worker processes (default 2)")
-    p.add_argument("--scheduler", metavar="ADDRESS",
-                   help="run on this Dask scheduler (tcp://host:8786) instead")
+    add_cluster_options(p)
     p.add_argument("--out", default="campaign", metavar="DIR",
                    help="output folder (default campaign/); rerun with the same folder to "
                         "resume")
@@ -563,7 +563,8 @@ def run_command(args: argparse.Namespace) -> int:
                  args.wind_min, args.wind_max, args.stop_time, args.fault_after,
                  args.no_aftc_too, progress=True, structure=args.structure,
                  replace=tuple(args.replace), overrides=tuple(args.overrides),
-                 fault_value_max=args.fault_value_max)
+                 fault_value_max=args.fault_value_max,
+                 scheduler_file=args.scheduler_file)
     summary = json.loads((Path(args.out) / "campaign_summary.json").read_text())  # as written
 
     def fig(key: str, unit: str, worst: str = "max") -> str:

@@ -49,6 +49,18 @@ def add_set_option(p: argparse.ArgumentParser, scope: str = "the run") -> None:
                         "unit, e.g. controller.elevator_trim=-4deg")
 
 
+def add_cluster_options(p: argparse.ArgumentParser) -> None:
+    """--workers, and --scheduler or --scheduler-file, of the studies (paper, campaign)."""
+    p.add_argument("--workers", type=positive(int), default=2, metavar="N",
+                   help="local worker processes (default 2)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="run on this Dask scheduler (tcp://host:8786) instead")
+    where.add_argument("--scheduler-file", metavar="FILE",
+                       help="run on the Dask scheduler that wrote FILE (dask scheduler "
+                            "--scheduler-file FILE, dask-mpi) instead; waited for up to 120 s")
+
+
 def add_study_options(p: argparse.ArgumentParser, scope: str) -> None:
     """--set, --structure and --replace of the studies (paper, campaign)."""
     add_set_option(p, scope)

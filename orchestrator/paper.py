@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .cli import add_study_options, positive
+from .cli import add_cluster_options, add_study_options
 from .parallel import TRAJECTORY, dask_client, environment, run_one, system_archive
 from .simulation import Branches
 from .ssp import content_digest
@@ -161,8 +161,11 @@ def _row(point: str, label: str, aftc: bool, tf: float, run: dict, ref: dict,
 def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: float = 12.0,
               seed: int = 1, variants: bool = True, overrides: tuple[str, ...] = (),
               keep_runs: bool = False, structure: str | None = None,
-              replace: tuple[str, ...] = (), log: Callable[[str], None] = print) -> dict:
-    """Run the study and write its figures and tables into ``out``; returns the tables.
+              replace: tuple[str, ...] = (), scheduler_file: str | None = None,
+              log: Callable[[str], None] = print) -> dict:
+    """Run the study and write its figures and tables into ``out``; returns the tables. It runs
+    on the Dask scheduler at ``scheduler`` or the one that wrote ``scheduler_file``, else on a
+    LocalCluster of ``workers``.
 
     Every variant is a study of its own: its own no-failure run, fault points and distances, so
     a variant that changes the nominal flight (or raises a false alarm) is judged on its own path.
@@ -175,7 +178,6 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
         {"overrides": [*overrides, *changes], "wind": wind, "seed": seed, "aftc": aftc}
         for changes in ((), *(v.overrides for v in VARIANTS if variants))
         for aftc in (True, False)))
-    out.mkdir(parents=True, exist_ok=True)
     base = {"wind": wind, "seed": seed, "stop_time": 70.0, "plots": keep_runs,
             "keep_files": keep_runs}
     studies = {"project": tuple(overrides)}
@@ -183,7 +185,8 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
         studies.update({v.name: (*overrides, *v.overrides) for v in VARIANTS})
     flies = {"project": True, **{v.name: v.fault_runs for v in VARIANTS}}
     wall0 = time.perf_counter()
-    with dask_client(workers, scheduler) as client:
+    with dask_client(workers, scheduler, scheduler_file) as client:
+        out.mkdir(parents=True, exist_ok=True)  # the cluster first: if unreachable, no --out
         shared = client.scatter(archive, broadcast=True)
 
         def submit(name: str, changes: tuple[str, ...], branches: Branches | None = None,
@@ -239,7 +242,7 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
         project = refs["project"]
         already = sum(f.done() for f in jobs.values())  # while the no-failure runs flew
         log(f"{len(jobs)} more fault runs on "
-            f"{'the cluster' if scheduler else f'{workers} workers'}"
+            f"{'the cluster' if scheduler or scheduler_file else f'{workers} workers'}"
             + (f", {already} of them done already" if already else ""))
         keys = {f: key for key, f in jobs.items()}
         for n, f in enumerate(as_completed(list(jobs.values())), 1):
@@ -332,9 +335,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     """The `paper` subcommand."""
     p = sub.add_parser("paper", help="reproduce section 4 of the paper: Figs 8-17, table.csv")
     p.add_argument("--out", default="paper", metavar="DIR", help="output folder (default paper/)")
-    p.add_argument("--workers", type=positive(int), default=2, metavar="N",
-                   help="local worker processes (default 2)")
-    p.add_argument("--scheduler", metavar="ADDRESS", help="a Dask scheduler to run on instead")
+    add_cluster_options(p)
     p.add_argument("--no-variants", action="store_true",
                    help="skip the runs of the printed equations' readings (errata table)")
     p.add_argument("--wind", type=float, default=12.0, metavar="M_PER_S",
@@ -351,7 +352,8 @@ def run_command(args: argparse.Namespace) -> int:
     tables = reproduce(Path(args.out), args.workers, args.scheduler, wind=args.wind,
                        seed=args.seed, variants=not args.no_variants,
                        overrides=tuple(args.overrides), keep_runs=args.keep_runs,
-                       structure=args.structure, replace=tuple(args.replace))
+                       structure=args.structure, replace=tuple(args.replace),
+                       scheduler_file=args.scheduler_file)
     for r in tables["rows"]:
         print(f"  {r['point']:>3} {r['position']:10s} AFTC {'on ' if r['aftc'] else 'off'}: "
               f"delay {_fmt(r.get('detection_delay_s')) or '-':>6} s, distance avg "

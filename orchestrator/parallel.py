@@ -1,9 +1,11 @@
 """Running many simulations at once on Dask (a LocalCluster here, a real cluster elsewhere).
 
 One code path for both: local runs start a ``dask.distributed.LocalCluster`` of worker processes
-(one thread each: the FMUs are not thread-safe), remote runs connect to a scheduler address. The
-system structure travels to the workers as bytes, scattered once; each worker writes it to a local
-file, so workers need awes-cosim installed but no shared file system.
+(one thread each: the FMUs are not thread-safe), remote runs connect to a scheduler, given by its
+address or by the scheduler file it wrote (``dask scheduler --scheduler-file``, dask-mpi: what a
+batch job knows before it knows the address). The system structure travels to the workers as
+bytes, scattered once; each worker writes it to a local file, so workers need awes-cosim
+installed but no shared file system.
 """
 
 from __future__ import annotations
@@ -12,11 +14,13 @@ import atexit
 import contextlib
 import functools
 import hashlib
+import json
 import os
 import shutil
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -34,6 +38,7 @@ if TYPE_CHECKING:
 _MATERIALIZED: dict[str, str] = {}
 WORKER_TIMEOUT = 120.0  # s a scheduler without workers is given before the study gives up
 CONNECT_TIMEOUT = 10.0  # s given to reach a --scheduler before the study gives up
+FILE_TIMEOUT = 120.0  # s a --scheduler-file is waited for (a scheduler starting in the same job)
 
 
 class ClusterError(RuntimeError):
@@ -66,9 +71,49 @@ def environment_mismatch(local: dict[str, str], workers: dict[str, dict[str, str
     return ""
 
 
-def _connect(scheduler: str) -> Client:
-    """A Client of ``scheduler``; an unreachable one is a UsageError naming it and the reason
-    after CONNECT_TIMEOUT s (not Dask's 30 s and an OSError)."""
+def scheduler_address(path: str | os.PathLike) -> str:
+    """The address a Dask scheduler wrote to its scheduler file ``path`` (``dask scheduler
+    --scheduler-file PATH``). A file not there yet is waited for, FILE_TIMEOUT s at most: in a
+    batch job the scheduler is started beside the study. A file that is not a scheduler file
+    is a UsageError naming it."""
+    from .simulation import UsageError
+
+    deadline = time.monotonic() + FILE_TIMEOUT
+    unreadable_since: float | None = None
+    said = False
+    while True:
+        try:
+            info = json.loads(Path(path).read_text())
+            address = info.get("address") if isinstance(info, dict) else None
+            if isinstance(address, str) and address:
+                return address
+            why = "no scheduler 'address' in it"
+        except FileNotFoundError:
+            why = None
+        except (ValueError, UnicodeDecodeError):  # perhaps caught while being written
+            why = "not JSON"
+        except OSError as err:  # a folder, no permission
+            raise UsageError(f"--scheduler-file {path}: {err.strerror or err}") from None
+        now = time.monotonic()
+        if why is not None:  # a scheduler writes its file at once: give it a second
+            unreadable_since = unreadable_since if unreadable_since is not None else now
+            if now - unreadable_since > 1.0:
+                raise UsageError(f"--scheduler-file {path}: not a Dask scheduler file ({why})")
+        elif now > deadline:
+            raise ClusterError(f"--scheduler-file {path}: no scheduler wrote it within "
+                               f"{FILE_TIMEOUT:g} s (start one with: dask scheduler "
+                               f"--scheduler-file {path})")
+        elif not said:
+            print(f"awes-cosim: waiting for a Dask scheduler to write {path} ...",
+                  file=sys.stderr)
+            said = True
+        time.sleep(0.1)
+
+
+def _connect(scheduler: str, source: str = "") -> Client:
+    """A Client of ``scheduler``; an unreachable one is a UsageError naming it (and the
+    ``source`` it was read from) and the reason after CONNECT_TIMEOUT s (not Dask's 30 s and an
+    OSError)."""
     import dask
     from dask.distributed import Client
 
@@ -86,18 +131,30 @@ def _connect(scheduler: str) -> Client:
         why = (f"{why} (tried for {CONNECT_TIMEOUT:g} s)" if why else
                f"no answer within {CONNECT_TIMEOUT:g} s" if isinstance(err, OSError)
                else " ".join(str(err).split()))
-        raise UsageError(f"cannot reach the Dask scheduler at {scheduler}: {why}") from err
+        raise UsageError(f"cannot reach the Dask scheduler at {scheduler}{source}: {why}"
+                         ) from err
 
 
 @contextlib.contextmanager
-def dask_client(workers: int = 2, scheduler: str | None = None) -> Iterator[Client]:
-    """A dask.distributed Client: to ``scheduler`` if given, else to a fresh LocalCluster."""
+def dask_client(workers: int = 2, scheduler: str | None = None,
+                scheduler_file: str | os.PathLike | None = None) -> Iterator[Client]:
+    """A dask.distributed Client: to ``scheduler`` (an address) or to the scheduler that wrote
+    ``scheduler_file`` if either is given, else to a fresh LocalCluster of ``workers``."""
     import logging
 
     from dask.distributed import Client, LocalCluster
 
+    from .simulation import UsageError
+
+    if scheduler and scheduler_file:
+        raise UsageError("give a Dask scheduler's address or its scheduler file, not both")
+    source, start = "", f"dask worker {scheduler} --nthreads 1"
+    if scheduler_file:
+        scheduler = scheduler_address(scheduler_file)
+        source = f" (read from {scheduler_file})"
+        start = f"dask worker --scheduler-file {scheduler_file} --nthreads 1"
     if scheduler:
-        client = _connect(scheduler)
+        client = _connect(scheduler, source)
         try:
             if not client.nthreads():
                 print(f"awes-cosim: waiting for workers to connect to {scheduler} ...",
@@ -107,7 +164,7 @@ def dask_client(workers: int = 2, scheduler: str | None = None) -> Iterator[Clie
                 except TimeoutError:
                     raise ClusterError(
                         f"{scheduler}: no worker connected within {WORKER_TIMEOUT:g} s (start "
-                        f"some with: dask worker {scheduler} --nthreads 1)") from None
+                        f"some with: {start})") from None
             mismatch = environment_mismatch(environment(), client.run(environment))
             if mismatch:
                 raise ClusterError(mismatch)

@@ -98,12 +98,11 @@ def dask_cluster_processes(tmp_path):
         deadline = time.monotonic() + 60
         while not file.exists() and time.monotonic() < deadline:
             time.sleep(0.2)
-        address = json.loads(file.read_text())["address"]
         procs.append(subprocess.Popen(
-            [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers", "1",
-             "--nthreads", "1", "--no-dashboard"], env=env, cwd=tmp_path,
+            [sys.executable, "-m", "distributed.cli.dask_worker", "--scheduler-file", str(file),
+             "--nworkers", "1", "--nthreads", "1", "--no-dashboard"], env=env, cwd=tmp_path,
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        yield address  # the study waits for the worker (parallel.WORKER_TIMEOUT), not for ever
+        yield file  # the study waits for the worker (parallel.WORKER_TIMEOUT), not for ever
     finally:
         for proc in reversed(procs):
             proc.terminate()
@@ -112,18 +111,20 @@ def dask_cluster_processes(tmp_path):
 
 @pytest.fixture(scope="module")
 def campaign(built, tmp_path_factory):
-    """Two rows on a LocalCluster, then resumed to three on a scheduler given by address, then
-    called again with --runs 1; every run with half the paper's wind perturbation (--set), the
-    rudder stuck within +/-2 deg. The last item: what each call logged, the rows of the --runs 1
-    call and whether it rewrote campaign.png alike."""
+    """Two rows on a LocalCluster, then resumed to three on a scheduler given by the scheduler
+    file it wrote (as a batch job starts one), then called again with --runs 1; every run with
+    half the paper's wind perturbation (--set), the rudder stuck within +/-2 deg. The last item:
+    what each call logged, the rows of the --runs 1 call and whether it rewrote campaign.png
+    alike."""
     out = tmp_path_factory.mktemp("campaign")
     kw = {"workers": 2, "seed": 7, "stop_time": 50.0, "fault_after": 20.0, "progress": False,
           "overrides": ("wind.turbulence=0.05",), "fault_value_max": 2.0}
     logs: dict[str, list[str]] = {"first": [], "more": [], "again": []}
     first = run_campaign(out, 2, **kw, log=logs["first"].append)
     cluster = tmp_path_factory.mktemp("cluster")
-    with dask_cluster_processes(cluster) as address:
-        more = run_campaign(out, 3, **{**kw, "scheduler": address}, log=logs["more"].append)
+    with dask_cluster_processes(cluster) as file:
+        more = run_campaign(out, 3, **{**kw, "scheduler_file": str(file)},
+                            log=logs["more"].append)
     plot = (out / "campaign.png").read_bytes()
     again = run_campaign(out, 1, **kw, log=logs["again"].append)
     resumed = {"logs": logs, "again": again,
@@ -133,7 +134,8 @@ def campaign(built, tmp_path_factory):
 
 def test_campaign_streams_rows_and_resumes(campaign):
     """Two rows, then a third: the resumed campaign (on a `dask scheduler` / `dask worker`
-    cluster reached by its address, the --scheduler path) computes only the missing row."""
+    cluster reached through its scheduler file, the --scheduler-file path, which then connects
+    as --scheduler does) computes only the missing row."""
     out, first, more, *_ = campaign
     assert [r["run"] for r in first] == ["0", "1"]
     assert [r["run"] for r in more] == ["0", "1", "2"]
@@ -221,9 +223,11 @@ def test_a_resume_may_name_the_same_system_otherwise(campaign):
         run_campaign(out, 3, **{**kw, "structure": str(built_ssp / "no_aftc.ssp")})
 
 
+@pytest.mark.parametrize("given", ["address", "file"])
 def test_an_unreachable_scheduler_is_one_line_and_exit_code_2(built, tmp_path, monkeypatch,
-                                                              capsys):
-    """--scheduler at a port nothing listens on: one line naming the address and the reason,
+                                                              capsys, given):
+    """--scheduler at a port nothing listens on, or a --scheduler-file naming it (left by a
+    scheduler that has stopped): one line naming the address (and the file) and the reason,
     exit code 2, after the studies' connect timeout rather than Dask's 30 s."""
     import re
     import socket
@@ -234,20 +238,25 @@ def test_an_unreachable_scheduler_is_one_line_and_exit_code_2(built, tmp_path, m
     with socket.socket() as sock:  # a port that was free a moment ago
         sock.bind(("127.0.0.1", 0))
         address = f"tcp://127.0.0.1:{sock.getsockname()[1]}"
+    file = tmp_path / "scheduler.json"
+    file.write_text(json.dumps({"type": "Scheduler", "address": address}))
+    option = ["--scheduler", address] if given == "address" else ["--scheduler-file", str(file)]
+    source = "" if given == "address" else f" \\(read from {re.escape(str(file))}\\)"
     monkeypatch.setattr(parallel, "CONNECT_TIMEOUT", 2.0)
-    t0 = time.monotonic()
-    code = main(["campaign", "--runs", "1", "--scheduler", address, "--out",
-                 str(tmp_path / "c")])
-    elapsed = time.monotonic() - t0
-    err = capsys.readouterr().err
-    assert code == 2 and "Traceback" not in err and "OSError" not in err, err
-    errors = [line for line in err.splitlines() if line.startswith("awes-cosim: error:")]
-    assert len(errors) == 1, err
-    assert re.fullmatch(rf"awes-cosim: error: cannot reach the Dask scheduler at {address}: "
-                        r"(Connection refused \(tried for 2 s\)|no answer within 2 s)",
-                        errors[0]), errors[0]
-    assert elapsed < 15.0
-    assert not (tmp_path / "c").exists()  # the cluster is reached before --out is written
+    for command in (["campaign", "--runs", "1"], ["paper", "--no-variants"]):
+        t0 = time.monotonic()
+        code = main([*command, *option, "--out", str(tmp_path / "c")])
+        elapsed = time.monotonic() - t0
+        err = capsys.readouterr().err
+        assert code == 2 and "Traceback" not in err and "OSError" not in err, (command, err)
+        errors = [line for line in err.splitlines() if line.startswith("awes-cosim: error:")]
+        assert len(errors) == 1, err
+        assert re.fullmatch(rf"awes-cosim: error: cannot reach the Dask scheduler at {address}"
+                            rf"{source}: "
+                            r"(Connection refused \(tried for 2 s\)|no answer within 2 s)",
+                            errors[0]), errors[0]
+        assert elapsed < 15.0
+        assert not (tmp_path / "c").exists(), command  # the cluster first, then --out
 
 
 def test_a_failed_task_is_a_row_and_is_recomputed_on_resume(tmp_path):
@@ -608,6 +617,46 @@ def test_cluster_workers_leave_no_files_behind(campaign):
     leftovers = campaign[4]
     assert "dask-scratch-space" in leftovers  # the worker did use this folder
     assert [n for n in leftovers if n != "dask-scratch-space"] == []
+
+
+def test_a_scheduler_file_is_waited_for_and_read(tmp_path, monkeypatch, capsys):
+    """--scheduler-file: the address a scheduler wrote there, also when it writes the file while
+    the study waits; no file within the timeout is a ClusterError saying how to start a
+    scheduler; a file that is not a scheduler file (or a folder) is a UsageError naming it."""
+    import re
+    import threading
+
+    from orchestrator import parallel
+    from orchestrator.cli import classify
+    from orchestrator.simulation import UsageError
+
+    file = tmp_path / "scheduler.json"
+    monkeypatch.setattr(parallel, "FILE_TIMEOUT", 5.0)
+    writer = threading.Timer(0.5, file.write_text,
+                             [json.dumps({"type": "Scheduler", "address": "tcp://10.0.0.7:8786"})])
+    writer.start()
+    t0 = time.monotonic()
+    assert parallel.scheduler_address(file) == "tcp://10.0.0.7:8786"
+    assert 0.4 < time.monotonic() - t0 < 4.0
+    assert f"waiting for a Dask scheduler to write {file}" in capsys.readouterr().err
+    monkeypatch.setattr(parallel, "FILE_TIMEOUT", 0.3)
+    with pytest.raises(parallel.ClusterError) as err:
+        parallel.scheduler_address(tmp_path / "none.json")
+    assert str(err.value) == (
+        f"--scheduler-file {tmp_path / 'none.json'}: no scheduler wrote it within 0.3 s (start "
+        f"one with: dask scheduler --scheduler-file {tmp_path / 'none.json'})")
+    assert classify(err.value)[0] == 1
+    for text, why in (("{not json", "not JSON"), ('{"type": "Scheduler"}', "no scheduler "
+                      "'address' in it"), ("[1, 2]", "no scheduler 'address' in it")):
+        file.write_text(text)
+        with pytest.raises(UsageError) as err:
+            parallel.scheduler_address(file)
+        assert str(err.value) == f"--scheduler-file {file}: not a Dask scheduler file ({why})"
+    with pytest.raises(UsageError, match=rf"^--scheduler-file {re.escape(str(tmp_path))}: "):
+        parallel.scheduler_address(tmp_path)
+    with pytest.raises(UsageError, match="address or its scheduler file, not both"):
+        with parallel.dask_client(scheduler="tcp://10.0.0.7:8786", scheduler_file=file):
+            pass
 
 
 def test_a_scheduler_without_workers_fails_in_one_line(monkeypatch, capsys):
