@@ -200,19 +200,26 @@ def report(s: dict, out_dir: Path) -> str:
                      + f"; AFTC {'on' if s['aftc_enabled'] else 'off'}")
     elif s.get("false_alarm"):
         lines.append(f"false alarm at {s['fault_detected_time_s']:.2f} s")
-    if s.get("loops_completed") is not None:  # a system that flies loops
-        lines.append(f"loops {s.get('loops_completed')} (period "
+    window = s.get("loop_window_s")
+    if window:  # the loop figures' window: from the end of the first loop to the fault (or end)
+        to = "the fault" if fault and fault["time_s"] <= s["sim_time_s"] else "the end"
+        lines.append(f"from the end of the first loop ({window[0]:.1f} s) to {to} "
+                     f"({window[1]:.1f} s): {s['loops_completed']} full loop"
+                     f"{'' if s['loops_completed'] == 1 else 's'} (period "
                      f"{f('loop_period_s', '{:.2f}', ' s')}), radius {f('mean_radius_m')} for "
                      f"R_t {f('radius_setpoint_m', '{:g}')} (rms error "
-                     f"{f('radius_rms_error_m')})")
-    if s.get("mean_ground_tether_force_N") is not None or s.get("min_altitude_m") is not None:
-        after_fault = (f", {f('min_altitude_after_fault_m')} after the fault"
-                       if s.get("min_altitude_after_fault_m") is not None else "")
-        lines.append(f"tether force {f('mean_ground_tether_force_N', '{:.0f}', ' N')}, "
-                     f"reel-out {f('mean_reel_out_speed_mps', '{:.2f}', ' m/s')}, power "
-                     f"{f('mean_mechanical_power_W', '{:.0f}', ' W')}; lowest altitude "
-                     f"{f('min_altitude_m')} ({f('min_altitude_after_first_loop_m')} after the "
-                     f"first loop{after_fault})")
+                     f"{f('radius_rms_error_m')}), tether force "
+                     f"{f('mean_ground_tether_force_N', '{:.0f}', ' N')}, reel-out "
+                     f"{f('mean_reel_out_speed_mps', '{:.2f}', ' m/s')}, power "
+                     f"{f('mean_mechanical_power_W', '{:.0f}', ' W')}")
+    elif s.get("loops_completed") is not None:  # a system that should loop but did not
+        lines.append("no full loop after the first" + (" before the fault" if fault else ""))
+    if s.get("min_altitude_m") is not None:
+        after = [f"{f(key)} {what}" for key, what in (
+            ("min_altitude_after_first_loop_m", "after the first loop"),
+            ("min_altitude_after_fault_m", "after the fault")) if s.get(key) is not None]
+        lines.append(f"lowest altitude {f('min_altitude_m')}"
+                     + (f" ({', '.join(after)})" if after else ""))
     if s.get("ground_contact_time_s") is not None:
         lines.append(f"ground contact at {s['ground_contact_time_s']:.2f} s")
     if "avg_distance_to_reference_m" in s:

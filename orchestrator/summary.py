@@ -75,7 +75,7 @@ def summarize(res: np.ndarray, *, radius: float, h_min: float, force_ref: float,
     out["h_min_m"] = h_min
     out["force_setpoint_N"] = force_ref
     if i1 is None or end - i1 < 2:
-        out.update(loops_completed=0, loop_period_s=None, mean_radius_m=None,
+        out.update(loops_completed=0, loop_window_s=None, loop_period_s=None, mean_radius_m=None,
                    radius_rms_error_m=None, min_altitude_after_first_loop_m=None,
                    mean_ground_tether_force_N=None, mean_reel_out_speed_mps=None,
                    mean_mechanical_power_W=None)
@@ -86,6 +86,7 @@ def summarize(res: np.ndarray, *, radius: float, h_min: float, force_ref: float,
         force = res["tether.ground_force"][w]
         speed = res["winch.speed"][w]
         out["loops_completed"] = int(turned // (2.0 * math.pi))
+        out["loop_window_s"] = [float(t[i1]), float(t[end - 1])]
         out["loop_period_s"] = (float((t[end - 1] - t[i1]) * 2.0 * math.pi / turned)
                                 if turned > 0 else None)
         out["mean_radius_m"] = float(d.mean())

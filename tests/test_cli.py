@@ -535,7 +535,8 @@ def test_a_rudder_stuck_from_the_start_is_the_runs_fault(built, tmp_path, fault)
 
 def test_the_report_says_what_the_run_did(tmp_path):
     """A fault after the end is 'not injected' (not 'not detected'); a system that flies no
-    loops gets no loop or tether line; plots are named only when the folder has them."""
+    loops gets no loop or tether line; the loop line names its window (from the end of the
+    first loop to the fault, or to the end); plots are named only when the folder has them."""
     from orchestrator.cli import report
 
     base = {"status": "completed", "sim_time_s": 20.0, "wall_time_s": 2.0,
@@ -548,10 +549,19 @@ def test_the_report_says_what_the_run_did(tmp_path):
     assert text.endswith("(results.csv, summary.json)")
     (tmp_path / "altitude.png").write_bytes(b"")
     flown = {**base, "sim_time_s": 70.0, "fault_detected_time_s": 35.66,
-             "detection_delay_s": 0.66, "loops_completed": 1, "loop_period_s": 11.77,
-             "mean_ground_tether_force_N": 738.0, "min_altitude_m": 47.0}
+             "detection_delay_s": 0.66, "loops_completed": 1, "loop_window_s": [13.21, 34.99],
+             "loop_period_s": 11.77, "mean_ground_tether_force_N": 738.0,
+             "min_altitude_m": 47.0, "min_altitude_after_fault_m": 66.7}
     text = report(flown, tmp_path)
     assert "detected at 35.66 s (0.66 s later); AFTC on" in text
     assert "lowest altitude 0.0 m" in report({**flown, "min_altitude_m": -0.04}, tmp_path)
-    assert "loops 1 (period 11.77 s)" in text and "tether force 738 N" in text
+    assert ("from the end of the first loop (13.2 s) to the fault (35.0 s): 1 full loop "
+            "(period 11.77 s)") in text and "tether force 738 N" in text
+    assert "lowest altitude 47.0 m (66.7 m after the fault)" in text
     assert text.endswith("(results.csv, summary.json, plots)")
+    free = report({**flown, "fault": None, "loops_completed": 4, "loop_window_s": [13.21, 70.0]},
+                  tmp_path)
+    assert "to the end (70.0 s): 4 full loops" in free
+    none = report({**flown, "loops_completed": 0, "loop_window_s": None}, tmp_path)
+    assert "no full loop after the first before the fault" in none
+    assert "tether force" not in none

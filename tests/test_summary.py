@@ -115,6 +115,7 @@ def test_loop_radius_power_and_detection_figures_of_known_loops():
     s = summarize(_looping_run(), radius=70.0, h_min=50.0, force_ref=700.0,
                   fault={"time_s": 40.0})
     assert s["loops_completed"] == 2
+    assert s["loop_window_s"] == pytest.approx([10.0, 39.99], abs=1e-9)
     assert s["loop_period_s"] == pytest.approx(10.0, rel=1e-9)
     assert s["mean_radius_m"] == pytest.approx(72.0, abs=2e-3)
     assert s["radius_rms_error_m"] == pytest.approx(np.sqrt(4.0 + 8.0), abs=2e-3)
