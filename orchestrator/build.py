@@ -246,6 +246,8 @@ def parameter_sets_in_fmu_units(ssd: Path, fmu_dir: Path) -> dict[str, bytes]:
                               for n, c in structure.components.items()})
         for comp in structure.components.values():
             for par in comp.parameters.values():
+                if par.mapped_by:  # its value is transformed when read: the file keeps it
+                    continue
                 label, line = par.origin.rsplit(":", 1)
                 value = (par.value, par.unit)
                 if resolved.setdefault((label, int(line)), value) != value:

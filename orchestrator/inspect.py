@@ -85,7 +85,7 @@ def inspect_path(path: Path) -> str:
             for p in c.parameters.values():
                 value = f"{p.value:.10g}" if isinstance(p.value, float) else str(p.value)
                 out.append(f"  {name + '.' + p.name:36s} = {value:16s} "
-                           f"{units.get(p.name) or '':8s} {p.origin}")
+                           f"{units.get(p.name) or '':8s} {p.where}")
         out += ["", "FMU variables:"]
         for name in s.components:
             out += ["  " + line for line in _fmu_table(mds[name])]

@@ -269,7 +269,7 @@ def assemble_parameters(structure: ssp.SystemStructure, variables: dict[str, dic
     ``origins``, if given, receives where each value came from, by (component, variable)."""
     params = {n: {k: p.value for k, p in c.parameters.items()}
               for n, c in structure.components.items()}
-    where = {(n, k): f"{p.origin}: {n}.{k}" for n, c in structure.components.items()
+    where = {(n, k): f"{p.where}: {n}.{k}" for n, c in structure.components.items()
              for k, p in c.parameters.items()}
     convenience = []
     if opt.wind is not None:

@@ -35,7 +35,9 @@ NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "ssm": "http://ssp-standard.org/SSP1/SystemStructureParameterMapping",
 }
+PARAMETER_MAPPING = "application/x-ssp-parameter-mapping"
 MASTER_ANNOTATION = "org.awes-cosim.master"
 TYPES = ("Real", "Integer", "Boolean", "String")
 _BASE = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
@@ -67,13 +69,22 @@ def unit_from_element(el: etree._Element) -> Unit:
 
 @dataclass
 class Parameter:
-    """One parameter value as written in a parameter set."""
+    """One parameter value as written in a parameter set, under the name it is applied by."""
 
     name: str
     type: str
     value: object
     unit: str | None
-    origin: str  # "file:line"
+    origin: str  # "file:line" of the value
+    mapped_by: str = ""  # "file:line" of the parameter mapping entry that renamed it, if any
+    factor: float = 1.0  # the mapping entry's LinearTransformation, applied by check()
+    offset: float = 0.0
+    suppress_unit_conversion: bool = False
+
+    @property
+    def where(self) -> str:
+        """Where the value comes from, for messages: its file and line, and its mapping's."""
+        return f"{self.origin} (mapped by {self.mapped_by})" if self.mapped_by else self.origin
 
 
 @dataclass
@@ -302,10 +313,11 @@ def bundle(path: str | os.PathLike, fmu_dirs: list[Path] | None = None,
            structure: SystemStructure | None = None) -> bytes:
     """A self-contained .ssp archive (bytes) of a structure, with components replaced.
 
-    The FMUs go to ``resources/<component>.fmu``, parameter sets keep their relative paths (or
-    go to ``parameters/`` when theirs leaves the folder), and the .ssd's sources are rewritten to
-    match. This is what travels to the workers of a campaign: one file, no shared file system.
-    ``structure``: ``path`` already read (with the replacements), by a caller that keeps it.
+    The FMUs go to ``resources/<component>.fmu``, parameter sets and mappings keep their
+    relative paths (or go to ``parameters/`` when theirs leaves the folder), and the .ssd's
+    sources are rewritten to match. This is what travels to the workers of a campaign: one
+    file, no shared file system. ``structure``: ``path`` already read (with the
+    replacements), by a caller that keeps it.
     """
     import contextlib
 
@@ -325,14 +337,15 @@ def bundle(path: str | os.PathLike, fmu_dirs: list[Path] | None = None,
                     zf.write(structure.components[c.get("name")].path, ref, zipfile.ZIP_STORED)
                     c.set("source", ref)
                 members: dict[str, str] = {}
-                for b in root.iter(f"{{{NS['ssd']}}}ParameterBinding"):
+                for b in (b for tag in ("ParameterBinding", "ParameterMapping")
+                          for b in root.iter(f"{{{NS['ssd']}}}{tag}")):
                     ref = b.get("source")
                     if not ref:
                         continue
                     if ref not in members:
                         member = ref if _safe_member(ref) else (
                             f"parameters/{len(members)}_{Path(ref).name}")
-                        zf.writestr(member, files.read(ref, f"{source}: parameter set"),
+                        zf.writestr(member, files.read(ref, f"{source}: parameter file"),
                                     zipfile.ZIP_DEFLATED)
                         members[ref] = member
                     b.set("source", members[ref])
@@ -408,7 +421,7 @@ def _structure(root: etree._Element, label: str, files: _Files,
     for p in _bindings(system, label, files, units):
         comp_name, _, var = p.name.partition(".")
         if comp_name not in components or not var:
-            raise SystemStructureError(f"{p.origin}: system parameter '{p.name}' must be "
+            raise SystemStructureError(f"{p.where}: system parameter '{p.name}' must be "
                                        "'component.parameter' of a component of the system")
         p.name = var
         components[comp_name].parameters[var] = p
@@ -472,13 +485,96 @@ def _check_master(el: etree._Element, label: str, components: list[str]) -> None
                                    f"{' '.join(components)}")
 
 
+@dataclass
+class _Entry:
+    """One ssm:MappingEntry: parameter ``source`` of the set applied as ``target``."""
+
+    source: str
+    target: str
+    factor: float
+    offset: float
+    suppress_unit_conversion: bool
+    where: str  # "file:line"
+
+
+def _mapping(pm: etree._Element, label: str, files: _Files) -> list[_Entry]:
+    """The entries of an ssd:ParameterMapping: from the .ssm file it names or given inline."""
+    where = f"{label}:{pm.sourceline}: parameter mapping"
+    kind = pm.get("type", PARAMETER_MAPPING)
+    if kind != PARAMETER_MAPPING:
+        raise SystemStructureError(f"{where}: type '{kind}' is not supported "
+                                   f"({PARAMETER_MAPPING} is)")
+    if pm.get("sourceBase", "SSD") != "SSD":
+        raise SystemStructureError(f"{where}: sourceBase '{pm.get('sourceBase')}' is not "
+                                   "supported (the default, SSD, is)")
+    src = pm.get("source")
+    inline = pm.find("ssm:ParameterMapping", NS)
+    if src and inline is not None:
+        raise SystemStructureError(f"{where}: both a source and an inline mapping")
+    if src:
+        map_label = files.label(src)
+        root = _parse(files.read(src, where), map_label, "SystemStructureParameterMapping.xsd")
+    elif inline is not None:
+        map_label = label
+        xsd = _schema("SystemStructureParameterMapping.xsd")
+        if not xsd.validate(inline):
+            e = xsd.error_log[0]
+            raise SystemStructureError(f"{label}:{inline.sourceline}: schema violation: "
+                                       f"{e.message}")
+        root = inline
+    else:
+        raise SystemStructureError(f"{where}: neither a source nor an inline "
+                                   "ssm:ParameterMapping")
+    out = []
+    for e in root.findall("ssm:MappingEntry", NS):
+        at = f"{map_label}:{e.sourceline}"
+        if any(e.find(f"ssc:{t}", NS) is not None for t in (
+                "BooleanMappingTransformation", "IntegerMappingTransformation",
+                "EnumerationMappingTransformation")):
+            raise SystemStructureError(f"{at}: mapping entry '{e.get('source')}': only linear "
+                                       "transformations are supported in parameter mappings")
+        if not e.get("source") or not e.get("target"):
+            raise SystemStructureError(f"{at}: mapping entry needs a source and a target name")
+        lt = e.find("ssc:LinearTransformation", NS)
+        out.append(_Entry(e.get("source"), e.get("target"),
+                          float(lt.get("factor", 1.0)) if lt is not None else 1.0,
+                          float(lt.get("offset", 0.0)) if lt is not None else 0.0,
+                          e.get("suppressUnitConversion") in ("true", "1"), at))
+    return out
+
+
+def _mapped(found: list[Parameter], entries: list[_Entry], where: str) -> list[Parameter]:
+    """``found`` under the names a parameter mapping gives (SSP 1.0, 5.3.4 and SSM): a mapped
+    parameter is applied by each of its entries' targets, with their transformations, and no
+    longer by its own name; the others keep theirs. An entry whose source is not in the set, or
+    two values for one target, is an error naming both places."""
+    by_name = {p.name: p for p in found}
+    targets: dict[str, str] = {}
+    mapped: list[Parameter] = []
+    for e in entries:
+        p = by_name.get(e.source)
+        if p is None:
+            raise SystemStructureError(f"{e.where}: mapping entry source '{e.source}' is not a "
+                                       f"parameter of the binding at {where}")
+        if e.target in targets:
+            raise SystemStructureError(f"{e.where}: target '{e.target}' is mapped twice (also "
+                                       f"at {targets[e.target]})")
+        targets[e.target] = e.where
+        mapped.append(Parameter(e.target, p.type, p.value, p.unit, p.origin, e.where, e.factor,
+                                e.offset, e.suppress_unit_conversion))
+    sources = {e.source for e in entries}
+    kept = [p for p in found if p.name not in sources]
+    for p in kept:
+        if p.name in targets:
+            raise SystemStructureError(f"{targets[p.name]}: target '{p.name}' is also a "
+                                       f"parameter of the set under its own name ({p.origin})")
+    return kept + mapped
+
+
 def _bindings(element: etree._Element, label: str, files: _Files,
               units: dict[str, Unit]) -> list[Parameter]:
     out: list[Parameter] = []
     for b in element.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
-        if b.find("ssd:ParameterMapping", NS) is not None:
-            raise SystemStructureError(f"{label}:{b.sourceline}: parameter mappings are not "
-                                       "supported; give the names of the FMU's parameters")
         found: list[Parameter] = []
         src = b.get("source")
         if src:
@@ -489,8 +585,11 @@ def _bindings(element: etree._Element, label: str, files: _Files,
         for ps in b.findall("ssd:ParameterValues/ssv:ParameterSet", NS):
             found.extend(_parameter_set(ps, label, units))
         prefix = b.get("prefix", "")  # prepended to the source's names (SSP 1.0, 5.3.4)
-        for p in found:
+        for p in found:  # before name resolution or mapping
             p.name = prefix + p.name
+        pm = b.find("ssd:ParameterMapping", NS)
+        if pm is not None:
+            found = _mapped(found, _mapping(pm, label, files), f"{label}:{b.sourceline}")
         out.extend(found)
     return out
 
@@ -499,8 +598,8 @@ def referenced_files(ssd: Path) -> list[str]:
     """Relative paths of the FMUs and parameter sets an .ssd file references."""
     root = etree.parse(str(ssd)).getroot()
     refs = [c.get("source") for c in root.iter(f"{{{NS['ssd']}}}Component")]
-    refs += [b.get("source") for b in root.iter(f"{{{NS['ssd']}}}ParameterBinding")
-             if b.get("source")]
+    refs += [b.get("source") for tag in ("ParameterBinding", "ParameterMapping")
+             for b in root.iter(f"{{{NS['ssd']}}}{tag}") if b.get("source")]
     return list(dict.fromkeys(refs))
 
 
@@ -568,7 +667,7 @@ def check(structure: SystemStructure, descriptions: dict) -> None:
             if k.unit and v.unit and k.unit != v.unit:
                 convert(1.0, k.unit, v.unit, units, where)
         for p in comp.parameters.values():
-            where = f"{p.origin}: parameter '{comp.name}.{p.name}'"
+            where = f"{p.where}: parameter '{comp.name}.{p.name}'"
             v = fmu_vars.get(p.name)
             if v is None:
                 raise SystemStructureError(f"{where}: no such variable in {comp.source}")
@@ -577,9 +676,17 @@ def check(structure: SystemStructure, descriptions: dict) -> None:
                                            "not a parameter")
             if p.type != v.type and not (p.type == "Integer" and v.type == "Real"):
                 raise SystemStructureError(f"{where}: {p.type} value for a {v.type} variable")
+            transformed = (p.factor, p.offset) != (1.0, 0.0)
+            if transformed and v.type != "Real":
+                raise SystemStructureError(f"{where}: a linear transformation applies to Real "
+                                           f"parameters only (the FMU's variable is {v.type})")
             if p.type in ("Real", "Integer") and v.type == "Real":
-                p.value = convert(float(p.value), p.unit, v.unit, units, where)
-                p.unit = v.unit
+                # the unit conversion first, then the mapping's transformation, or the
+                # transformation alone with suppressUnitConversion (SSM, as on connections)
+                x = float(p.value) if p.suppress_unit_conversion else convert(
+                    float(p.value), p.unit, v.unit, units, where)
+                p.value, p.unit = p.factor * x + p.offset, v.unit
+                p.factor, p.offset, p.suppress_unit_conversion = 1.0, 0.0, False  # applied once
                 if not math.isfinite(p.value):
                     raise SystemStructureError(f"{where}: value is not finite")
 
@@ -618,7 +725,7 @@ def check(structure: SystemStructure, descriptions: dict) -> None:
         for name, p in comp.parameters.items():
             if (comp.name, name) in drivers:
                 raise SystemStructureError(
-                    f"{p.origin}: {comp.name}.{name} is a connected input (from "
+                    f"{p.where}: {comp.name}.{name} is a connected input (from "
                     f"{'.'.join(drivers[comp.name, name].start)}): the connection would "
                     "overwrite this value")
     for comp in structure.components.values():

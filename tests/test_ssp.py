@@ -326,6 +326,131 @@ def test_a_system_level_value_overrides_the_components_own(tmp_path, built):
     assert own["tau"] != 0.7 and outer == {**own, "tau": 0.7}
 
 
+VENDOR_SSV = """<?xml version="1.0" encoding="UTF-8"?>
+<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+                  xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"
+                  version="1.0" name="vendor">
+  <ssv:Parameters>
+    <ssv:Parameter name="T_lag"><ssv:Real value="160" unit="ms"/></ssv:Parameter>
+    <ssv:Parameter name="v0"><ssv:Real value="1.0" unit="m/s"/></ssv:Parameter>
+  </ssv:Parameters>
+  <ssv:Units><ssc:Unit name="ms"><ssc:BaseUnit s="1" factor="0.001"/></ssc:Unit></ssv:Units>
+</ssv:ParameterSet>
+"""
+SSM = ('<?xml version="1.0" encoding="UTF-8"?>\n'
+       '<ssm:ParameterMapping xmlns:ssm="http://ssp-standard.org/SSP1/SystemStructureParameterMapping"'
+       ' xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" version="1.0">\n'
+       '{entries}\n</ssm:ParameterMapping>\n')
+WINCH_BINDING = '<ssd:ParameterBinding source="parameters/winch.ssv"/>'
+
+
+def _vendor_winch(tmp_path: Path, entries: str, inline: bool = False) -> Path:
+    """The nominal system with the winch's values from a vendor's set (T_lag in ms, v0) under
+    a parameter mapping of ``entries``: in parameters/vendor.ssm, or inline in the .ssd."""
+    def edit(t: str) -> str:
+        assert WINCH_BINDING in t
+        mapping = (SSM.format(entries=entries).split("\n", 1)[1] if inline else "")
+        return t.replace(WINCH_BINDING, (
+            '<ssd:ParameterBinding source="parameters/vendor.ssv">'
+            + (f"<ssd:ParameterMapping>{mapping}</ssd:ParameterMapping>" if inline else
+               '<ssd:ParameterMapping source="parameters/vendor.ssm"/>')
+            + "</ssd:ParameterBinding>"))
+
+    path = _mutated(tmp_path, edit)
+    (path.parent / "parameters" / "vendor.ssv").write_text(VENDOR_SSV)
+    (path.parent / "parameters" / "vendor.ssm").write_text(SSM.format(entries=entries))
+    return path
+
+
+def _winch_values(path: Path) -> dict[str, tuple[float, str]]:
+    with ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"]) as s:
+        ssp.check(s, {n: fmpy.read_model_description(str(c.path))
+                      for n, c in s.components.items()})
+        return {k: (p.value, p.where) for k, p in s.components["winch"].parameters.items()}
+
+
+@pytest.mark.parametrize("inline", [False, True])
+def test_a_parameter_mapping_renames_converts_and_transforms(tmp_path, built, inline):
+    """SSP's parameter mapping (.ssm file or inline): T_lag = 160 ms reaches winch.tau as
+    0.16 s (unit conversion), v0 = 1 m/s reaches initial_speed as 0.5 v0 + 0.25 = 0.75 m/s
+    (the conversion, then the LinearTransformation), and neither is applied under its own name
+    (the winch has no such variables); each value names its file and its mapping entry. With
+    suppressUnitConversion the transformation alone acts: 160 * 0.001 = 0.16 s. A bundle of
+    the system keeps the mapping, and a run's winch starts at 0.75 m/s."""
+    from orchestrator.results import load_results
+    from orchestrator.simulation import RunOptions, simulate
+
+    entries = ('<ssm:MappingEntry source="T_lag" target="tau"/>'
+               '<ssm:MappingEntry source="v0" target="initial_speed">'
+               '<ssc:LinearTransformation factor="0.5" offset="0.25"/></ssm:MappingEntry>')
+    path = _vendor_winch(tmp_path / "a", entries, inline)
+    values = _winch_values(path)
+    assert set(values) == {"tau", "initial_speed"}
+    assert values["tau"][0] == pytest.approx(0.16, rel=1e-12)
+    assert values["initial_speed"][0] == pytest.approx(0.75, rel=1e-12)
+    mapped_by = r"SystemStructure\.ssd:\d+" if inline else r"parameters/vendor\.ssm:\d+"
+    assert re.fullmatch(rf".*parameters/vendor\.ssv:6 \(mapped by .*{mapped_by}\)",
+                        values["tau"][1]), values["tau"][1]
+    suppressed = _vendor_winch(tmp_path / "b", (
+        '<ssm:MappingEntry source="T_lag" target="tau" suppressUnitConversion="true">'
+        '<ssc:LinearTransformation factor="0.001"/></ssm:MappingEntry>'
+        '<ssm:MappingEntry source="v0" target="initial_speed"/>'))
+    assert _winch_values(suppressed)["tau"][0] == pytest.approx(0.16, rel=1e-12)
+    if inline:
+        return
+    bundled = tmp_path / "bundle.ssp"
+    bundled.write_bytes(ssp.bundle(path, [BUILD_DIR / "fmus"]))
+    assert {k: v for k, (v, _) in _winch_values(bundled).items()} == {
+        k: v for k, (v, _) in values.items()}
+    run = simulate(RunOptions(structure=str(path), stop_time=0.05, plots=False,
+                              progress=False, out_dir=str(tmp_path / "run")))
+    assert run.summary["status"] == "completed"
+    speed = load_results(tmp_path / "run" / "results.csv")["winch.speed"]
+    assert speed[0] == pytest.approx(0.75, rel=1e-12)
+
+
+@pytest.mark.parametrize("entries, message", [
+    ('<ssm:MappingEntry source="T_lagg" target="tau"/>',
+     r"vendor\.ssm:\d+: mapping entry source 'T_lagg' is not a parameter of the binding at "
+     r".*SystemStructure\.ssd:\d+"),
+    ('<ssm:MappingEntry source="T_lag" target="tau"/><ssm:MappingEntry source="v0" target="tau"/>',
+     r"vendor\.ssm:4: target 'tau' is mapped twice \(also at .*vendor\.ssm:3\)"),
+    ('<ssm:MappingEntry source="T_lag" target="v0"/>',
+     r"vendor\.ssm:3: target 'v0' is also a parameter of the set under its own name "
+     r"\(.*vendor\.ssv:7\)"),
+    ('<ssm:MappingEntry source="T_lag" target="tau_s"/>'
+     '<ssm:MappingEntry source="v0" target="initial_speed"/>',
+     r"vendor\.ssv:6 \(mapped by .*vendor\.ssm:3\): parameter 'winch\.tau_s': no such variable"),
+    ('<ssm:MappingEntry source="T_lag" target="tau"><ssc:BooleanMappingTransformation>'
+     '<ssc:MapEntry source="true" target="false"/></ssc:BooleanMappingTransformation>'
+     '</ssm:MappingEntry>',
+     r"vendor\.ssm:3: mapping entry 'T_lag': only linear transformations are supported"),
+    ('<ssm:MappingEntry source="T_lag" target="tau" bogus="1"/>',
+     r"vendor\.ssm:3: schema violation: .*bogus"),
+])
+def test_a_bad_parameter_mapping_names_the_entry(tmp_path, built, entries, message):
+    """Mapping errors are one line naming the mapping file and entry (and the value's file)."""
+    path = _vendor_winch(tmp_path, entries.replace("/><", "/>\n<"))
+    with pytest.raises(ssp.SystemStructureError) as err:
+        _winch_values(path)
+    assert "\n" not in str(err.value)
+    assert re.search(message, str(err.value)), str(err.value)
+
+
+def test_a_linear_transformation_is_refused_on_an_integer_parameter(tmp_path, built):
+    """A mapping's LinearTransformation onto tether.substeps (Integer): refused, naming it."""
+    binding = '<ssd:ParameterBinding source="parameters/tether.ssv"/>'
+    path = _mutated(tmp_path, lambda t: t.replace(binding, (
+        '<ssd:ParameterBinding source="parameters/tether.ssv"><ssd:ParameterMapping>'
+        + SSM.format(entries='<ssm:MappingEntry source="substeps" target="substeps">'
+                     '<ssc:LinearTransformation factor="2"/></ssm:MappingEntry>'
+                     ).split("\n", 1)[1] + "</ssd:ParameterMapping></ssd:ParameterBinding>")))
+    with pytest.raises(ssp.SystemStructureError,
+                       match=r"parameter 'tether\.substeps': a linear transformation applies to "
+                             r"Real parameters only \(the FMU's variable is Integer\)"):
+        _check(path)
+
+
 @pytest.mark.parametrize("raw, value", [("true", True), ("1", True), ("false", False),
                                         ("0", False)])
 def test_a_boolean_parameter_value_may_be_written_as_a_number(tmp_path, built, raw, value):
