@@ -1,5 +1,6 @@
 """Plots of one run: 3-D trajectory, altitude, rudder, tether force, reel-out speed, R_2-norm,
-rotor speeds. Each is its own PNG in the run's folder."""
+rotor speeds, and with a reference run (--reference) the distance to it. Each is its own PNG
+in the run's folder."""
 
 from __future__ import annotations
 
@@ -170,15 +171,52 @@ def trajectory_3d(runs: list[tuple[Columns, str, dict]], path: Path, title: str,
     return path
 
 
+def reference_plot(res: Columns, ref: Columns, summary: dict, out: Path) -> Path:
+    """A run against its reference run: both altitudes, and over the comparison window
+    (``reference_window_s``) the distance |p - p_ref| with its parts along and across the
+    ground station's line of sight (:func:`~orchestrator.summary.deviation_from_reference`)."""
+    from .summary import deviation_from_reference
+
+    t0, t1 = summary["reference_window_s"]
+    dev = deviation_from_reference(res, ref, t0, t1 - t0)
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6.4), constrained_layout=True)
+    top.axvspan(t0, t1, color="0.92", label="comparison window")
+    top.plot(ref["time"], -ref["aircraft.z"], color="0.45", ls="--", lw=1.0, label="reference")
+    top.plot(res["time"], -res["aircraft.z"], lw=1.0, label="this run")
+    _finish(top, summary, "height (m)", f"Altitude, against {Path(summary['reference']).name}")
+    top.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
+    bottom.plot(dev["time"], dev["distance"], lw=1.2, label="|p - p_ref|")
+    bottom.plot(dev["time"], dev["radial"], "--", lw=1.0,
+                label="along the line of sight\n(+ further out)")
+    bottom.plot(dev["time"], dev["cross"], ":", lw=1.0, label="across it")
+    bottom.axhline(summary["avg_distance_to_reference_m"], color="k", lw=0.9, ls="-.",
+                   label="average")
+    _finish(bottom, summary, "distance (m)",
+            f"Distance to the reference at equal times: average "
+            f"{summary['avg_distance_to_reference_m']:.1f} m, maximum "
+            f"{summary['max_distance_to_reference_m']:.1f} m", xlim=(t0, t1))
+    bottom.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
+    path = out / "reference.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 RUN_PLOTS = ("trajectory.png", "altitude.png", "rudder.png", "tether_force.png",
-             "reel_out_speed.png", "residual.png", "rotor_speeds.png")  # what plot_run writes
+             "reel_out_speed.png", "residual.png", "rotor_speeds.png",
+             "reference.png")  # what plot_run writes
 
 
-def plot_run(res: np.ndarray, summary: dict, out: Path) -> list[Path]:
-    """Write the standard plots of a run into ``out``; returns their paths."""
+def plot_run(res: np.ndarray, summary: dict, out: Path,
+             reference: Columns | None = None) -> list[Path]:
+    """Write the standard plots of a run into ``out``; returns their paths. With the results
+    of its ``reference`` run, the trajectory shows it too and reference.png compares them."""
     out = Path(out)
-    paths = [trajectory_3d([(res, "aircraft", {"lw": 0.9})], out / "trajectory.png",
-                           "Trajectory", tether_from=res, summary=summary)]
+    runs = [(res, "aircraft", {"lw": 0.9})]
+    if reference is not None:
+        runs.append((reference, "reference run", {"lw": 0.7, "color": "0.55", "ls": "--"}))
+    paths = [trajectory_3d(runs, out / "trajectory.png", "Trajectory", tether_from=res,
+                           summary=summary)]
     h_min = summary.get("h_min_m")
     h_lines = [] if h_min is None else [(h_min, "h_min (traction frame)", "-.")]
     paths.append(_series(res, summary, out, "altitude", "height (m)",
@@ -202,4 +240,6 @@ def plot_run(res: np.ndarray, summary: dict, out: Path) -> list[Path]:
                          hlines=[(summary.get("residual_threshold"), "threshold", "-.")],
                          shade=(summary.get("detector_armed_s"), "detector not armed yet")))
     paths.append(rotor_speeds(res, summary, out))
+    if reference is not None and summary.get("reference_window_s"):
+        paths.append(reference_plot(res, reference, summary, out))
     return paths

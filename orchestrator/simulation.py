@@ -616,7 +616,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         for name in RUN_PLOTS:  # an earlier run's plots in this folder are not this run's
             (out_dir / name).unlink(missing_ok=True)
         if opt.plots and len(result.results) > 1 and "loops_completed" in summary:
-            plot_run(result.results, summary, out_dir)
+            plot_run(result.results, summary, out_dir,
+                     reference.results if reference is not None else None)
     result.out_dir = out_dir
     return result
 

@@ -218,6 +218,23 @@ def test_a_reference_that_does_not_cover_the_window_is_refused_before_the_run(bu
         "(results.csv lacks aircraft.y)"), out.stderr
 
 
+def test_a_run_with_a_reference_plots_the_distance_to_it(built, tmp_path):
+    """--reference: the run's folder gets reference.png (and its trajectory the reference's
+    path) with the summary's distances; a later run into the folder without a reference
+    removes that plot, as it is not this run's."""
+    simulate(fault="none", stop_time=26.0, plots=False, progress=False,
+             out_dir=str(tmp_path / "ref"))
+    out = tmp_path / "r"
+    run = simulate(fault="rudder-stuck", fault_time=14.0, stop_time=26.0, progress=False,
+                   reference=str(tmp_path / "ref"), out_dir=str(out))
+    s = run.summary
+    assert s["reference_window_s"][0] == 14.0 and s["max_distance_to_reference_m"] > 0.0
+    assert (out / "reference.png").stat().st_size > 10_000
+    simulate(fault="rudder-stuck", fault_time=14.0, stop_time=26.0, progress=False,
+             out_dir=str(out))
+    assert (out / "trajectory.png").exists() and not (out / "reference.png").exists()
+
+
 def _refused_scenario(tmp_path: Path, scenario: Path) -> str:
     """The one stderr line of a 2 s run refusing ``scenario`` before it starts (exit code 2,
     no run folder made)."""
