@@ -106,7 +106,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", metavar="FILE", help="TOML or JSON file of timed events")
     p.add_argument("--reference", metavar="DIR",
                    help="a reference run's folder: add the distance to its trajectory over one "
-                        "of its loop periods from the fault to summary.json")
+                        "of its loop periods from the fault to summary.json, and plot it")
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/run-<date>-<time>)")
     p.add_argument("--no-plots", action="store_true", help="skip the plots")
     p.add_argument("--quiet", action="store_true", help="no progress bar or report")
