@@ -284,6 +284,74 @@ def test_hanging_tether_released_slack_settles_to_catenary():
     _check_hanging(model, p, speed, max_speed=0.1)
 
 
+def elastic_catenary_tension(span: float, length: float, p: TetherParams) -> float:
+    """Horizontal tension H of a uniform elastic cable of unstretched ``length`` between level
+    ends ``span`` apart (Irvine, Cable Structures, 1981, eq. 2.15 with level supports):
+    span = H L / EA + (2 H / w) asinh(w L / (2 H)), w the weight per unit unstretched length."""
+    w, ea = p.mass_per_length * p.g, p.axial_stiffness
+    lo, hi = 1e-6, 1e6
+    for _ in range(200):
+        h = math.sqrt(lo * hi)
+        if h * length / ea + 2.0 * h / w * math.asinh(w * length / (2.0 * h)) > span:
+            hi = h
+        else:
+            lo = h
+    return h
+
+
+def model_statics(p: TetherParams, span: float, length: float) -> tuple[np.ndarray, np.ndarray,
+                                                                        np.ndarray]:
+    """Nodes where the model's own node forces vanish (Newton on segment_forces with the
+    model's tangent stiffness, from a taut V between level ends); returns (F_aircraft,
+    F_winch, largest residual node force)."""
+    model = TetherModel(p)
+    n, end = p.n_nodes, np.array([span, 0.0, 0.0])
+    half = 0.515 * length  # each leg of the V: every segment 3 % long, taut
+    depth = math.sqrt(half**2 - (span / 2.0) ** 2)
+    s = np.arange(1, n + 1) / (n + 1) * 2.0 * half
+    up = np.abs(s - half) / half  # 1 at the ends, 0 at the V's point
+    pos = np.column_stack([span / 2.0 * (1.0 + np.sign(s - half) * up), np.zeros(n),
+                           depth * (1.0 - up)])
+    still = np.zeros_like(pos)
+
+    def forces(x):
+        return model.segment_forces(x, still, end, ZERO, length, 0.0, ZERO, RHO)
+
+    for _ in range(100):
+        f, _, _, tension, e, seg_len = forces(pos)
+        if np.abs(f).max() < 1e-9:
+            break
+        stiffness = model._jacobians(tension, e, seg_len, length)[0]
+        dx = np.linalg.solve(stiffness, -f.reshape(-1)).reshape(-1, 3)
+        step = 1.0  # halved until the residual falls: the V is far from the catenary
+        while np.linalg.norm(forces(pos + step * dx)[0]) >= np.linalg.norm(f) and step > 1e-6:
+            step *= 0.5
+        pos = pos + step * dx
+    f, f_aircraft, f_winch, *_ = forces(pos)
+    return f_aircraft, f_winch, np.abs(f).max()
+
+
+def test_the_statics_converge_to_the_elastic_catenary_at_second_order():
+    """The model's static chain between level ends 100 m apart with 101 m of tether (no wind)
+    approaches the continuous elastic catenary as N_t grows: the ends carry half the weight
+    each, whatever N_t, and the horizontal tension's error falls four-fold per doubling of
+    N_t (second order; 0.4 % at the default N_t = 10, where H is 6.2 N)."""
+    span, length = 100.0, 101.0
+    errors = []
+    for n in (5, 10, 20, 40):
+        p = TetherParams(n_nodes=n, drag_enabled=False)
+        f_aircraft, f_winch, residual = model_statics(p, span, length)
+        assert residual < 1e-8
+        half_weight = 0.5 * p.mass_per_length * length * p.g
+        np.testing.assert_allclose([f_aircraft[2], f_winch[2]], half_weight, rtol=1e-9)
+        assert f_aircraft[0] == pytest.approx(-f_winch[0], rel=1e-9)  # H is the same
+        exact = elastic_catenary_tension(span, length, p)
+        errors.append(abs(f_winch[0] - exact) / exact)
+    ratios = [a / b for a, b in itertools.pairwise(errors)]
+    assert all(3.0 < r < 5.0 for r in ratios), (errors, ratios)
+    assert errors[1] < 5e-3 and errors[-1] < 5e-4, errors
+
+
 def test_energy_not_created_without_dissipation():
     """Without damping or drag, a swinging tether between fixed ends does not gain energy."""
     p = TetherParams(damping=0.0, drag_enabled=False)
