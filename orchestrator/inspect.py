@@ -23,7 +23,8 @@ def _start(v: ScalarVariable) -> str:
 
 
 def _fmu_table(md: ModelDescription) -> list[str]:
-    rows = [(v.name, v.causality, v.type, v.unit or "", _start(v), _range(v), v.description or "")
+    rows = [(v.name, v.causality, v.type, ssp.unit_of(v) or "", _start(v), _range(v),
+             v.description or "")
             for v in md.modelVariables]
     head = ("variable", "causality", "type", "unit", "start", "range", "description")
     w = [max(len(r[i]) for r in [head, *rows]) for i in range(6)]
@@ -43,7 +44,7 @@ def _range(v: ScalarVariable) -> str:
     String's choices as 'a | b'; '' when unbounded."""
     if ssp.choices(v):
         return " | ".join(ssp.choices(v))
-    lo, hi = getattr(v, "min", None), getattr(v, "max", None)
+    lo, hi = ssp.bound_of(v, "min"), ssp.bound_of(v, "max")
     strict = ssp.above_zero(v) and lo is not None and float(lo) == 0.0
     if lo is not None and hi is not None:
         return f"{'(' if strict else '['}{float(lo):.6g}, {float(hi):.6g}]"
@@ -72,7 +73,7 @@ def inspect_path(path: Path) -> str:
                        f"({n_in} input{'s' * (n_in != 1)}, {n_out} output{'s' * (n_out != 1)})")
         out += ["", "connections:"]
         for c in s.connections:
-            unit = next((v.unit for v in mds[c.start[0]].modelVariables
+            unit = next((ssp.unit_of(v) for v in mds[c.start[0]].modelVariables
                          if v.name == c.start[1]), None) or ""
             scaled = "" if (c.factor, c.offset) == (1.0, 0.0) else (
                 f"  (x {c.factor:g} {'+' if c.offset >= 0 else '-'} {abs(c.offset):g})")
@@ -81,7 +82,7 @@ def inspect_path(path: Path) -> str:
             out.append(f"  {'.'.join(c.start):28s} -> {'.'.join(c.end):30s} {unit}{scaled}")
         out += ["", "parameters (SI units of the FMUs; origin):"]
         for name, c in s.components.items():
-            units = {v.name: v.unit for v in mds[name].modelVariables}
+            units = {v.name: ssp.unit_of(v) for v in mds[name].modelVariables}
             for p in c.parameters.values():
                 value = f"{p.value:.10g}" if isinstance(p.value, float) else str(p.value)
                 out.append(f"  {name + '.' + p.name:36s} = {value:16s} "

@@ -247,7 +247,7 @@ def _typed(text: str, v: ScalarVariable, units: dict, where: str) -> float | int
             if not m:
                 raise ValueError
             unit = m.group(2) or None
-            return ssp.convert(float(m.group(1)), unit, v.unit, units, where)
+            return ssp.convert(float(m.group(1)), unit, ssp.unit_of(v), units, where)
         if v.type == "Integer":
             return int(text)
         if v.type == "Boolean":

@@ -664,8 +664,8 @@ def check(structure: SystemStructure, descriptions: dict) -> None:
             if k.type and k.type != v.type:
                 raise SystemStructureError(f"{where}: type {k.type} but the FMU's variable is "
                                            f"{v.type}")
-            if k.unit and v.unit and k.unit != v.unit:
-                convert(1.0, k.unit, v.unit, units, where)
+            if k.unit and unit_of(v) and k.unit != unit_of(v):
+                convert(1.0, k.unit, unit_of(v), units, where)
         for p in comp.parameters.values():
             where = f"{p.where}: parameter '{comp.name}.{p.name}'"
             v = fmu_vars.get(p.name)
@@ -684,8 +684,8 @@ def check(structure: SystemStructure, descriptions: dict) -> None:
                 # the unit conversion first, then the mapping's transformation, or the
                 # transformation alone with suppressUnitConversion (SSM, as on connections)
                 x = float(p.value) if p.suppress_unit_conversion else convert(
-                    float(p.value), p.unit, v.unit, units, where)
-                p.value, p.unit = p.factor * x + p.offset, v.unit
+                    float(p.value), p.unit, unit_of(v), units, where)
+                p.value, p.unit = p.factor * x + p.offset, unit_of(v)
                 p.factor, p.offset, p.suppress_unit_conversion = 1.0, 0.0, False  # applied once
                 if not math.isfinite(p.value):
                     raise SystemStructureError(f"{where}: value is not finite")
@@ -714,8 +714,9 @@ def check(structure: SystemStructure, descriptions: dict) -> None:
         if src.type != "Real" and (c.factor, c.offset) != (1.0, 0.0):
             raise SystemStructureError(f"{where}: a linear transformation applies to Real "
                                        "connections only")
-        if src.unit and dst.unit and src.unit != dst.unit and not c.suppress_unit_conversion:
-            convert(1.0, src.unit, dst.unit, units, where)
+        su, du = unit_of(src), unit_of(dst)
+        if su and du and su != du and not c.suppress_unit_conversion:
+            convert(1.0, su, du, units, where)
         if c.end in drivers:
             first = drivers[c.end]
             raise SystemStructureError(f"{where}: input '{'.'.join(c.end)}' is already driven "
@@ -773,6 +774,24 @@ def choices(v: ScalarVariable) -> tuple[str, ...]:
     return _CHOICES.get(v, ())
 
 
+def unit_of(v: ScalarVariable) -> str | None:
+    """A variable's unit: its own, else its declaredType's, whose attributes are the variable's
+    defaults (FMI 2.0, 2.2.7; fmpy reads only the variable's own attribute). Tools such as
+    Dymola write units on the type alone (declaredType="Modelica.SIunits.Angle")."""
+    own = getattr(v, "unit", None)
+    declared = getattr(v, "declaredType", None)
+    return own or (getattr(declared, "unit", None) if declared is not None else None)
+
+
+def bound_of(v: ScalarVariable, which: str) -> float | None:
+    """A variable's ``min`` or ``max``: its own, else its declaredType's (as :func:`unit_of`)."""
+    value = getattr(v, which, None)
+    declared = getattr(v, "declaredType", None)
+    if value is None and declared is not None:
+        value = getattr(declared, which, None)
+    return None if value is None else float(value)
+
+
 def out_of_range(v: ScalarVariable | None, value: object) -> str:
     """Why a value violates its variable's min/max (model description; above 0 or one of a
     String's values where the FMU's VendorAnnotations say so), or ''."""
@@ -780,13 +799,14 @@ def out_of_range(v: ScalarVariable | None, value: object) -> str:
         return "" if value in choices(v) else f"'{value}' is not one of {', '.join(choices(v))}"
     if v is None or v.type not in ("Real", "Integer") or isinstance(value, bool | str):
         return ""
-    unit = f" {v.unit}" if getattr(v, "unit", None) and v.unit != "1" else ""
+    unit = f" {unit_of(v)}" if unit_of(v) and unit_of(v) != "1" else ""
+    low, high = bound_of(v, "min"), bound_of(v, "max")
     if above_zero(v) and not float(value) > 0.0:
         return f"{value:g}{unit}: {v.name} must be above 0"
-    if v.min is not None and not float(value) >= float(v.min):
-        return f"{value:g}{unit} is below the minimum of {v.name}, {float(v.min):g}{unit}"
-    if v.max is not None and not float(value) <= float(v.max):
-        return f"{value:g}{unit} is above the maximum of {v.name}, {float(v.max):g}{unit}"
+    if low is not None and not float(value) >= float(low):
+        return f"{value:g}{unit} is below the minimum of {v.name}, {float(low):g}{unit}"
+    if high is not None and not float(value) <= float(high):
+        return f"{value:g}{unit} is above the maximum of {v.name}, {float(high):g}{unit}"
     return ""
 
 
@@ -796,8 +816,9 @@ def connection_factor(c: Connection, descriptions: dict, units: dict[str, Unit])
     src = next(v for v in descriptions[c.start[0]].modelVariables if v.name == c.start[1])
     dst = next(v for v in descriptions[c.end[0]].modelVariables if v.name == c.end[1])
     f, o = c.factor, c.offset
-    if src.unit and dst.unit and src.unit != dst.unit and not c.suppress_unit_conversion:
-        a, b = units[src.unit], units[dst.unit]
+    su, du = unit_of(src), unit_of(dst)
+    if su and du and su != du and not c.suppress_unit_conversion:
+        a, b = units[su], units[du]
         # the unit conversion first, then the transformation (SSP 1.0, LinearTransformation):
         # y = f ((a.f x + a.o) - b.o) / b.f + o
         f, o = f * a.factor / b.factor, f * (a.offset - b.offset) / b.factor + o

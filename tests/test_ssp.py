@@ -263,6 +263,48 @@ def test_a_linear_transformation_acts_on_the_converted_value(src_unit, dst_unit,
         assert f * x + o == pytest.approx(factor * converted + offset, rel=1e-12)
 
 
+DECLARED_TYPE_MD = """<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="m" guid="{0}" numberOfEventIndicators="0">
+  <CoSimulation modelIdentifier="m"/>
+  <UnitDefinitions>
+    <Unit name="rad"><BaseUnit rad="1"/></Unit>
+    <Unit name="deg"><BaseUnit rad="1" factor="0.017453292519943295"/></Unit>
+  </UnitDefinitions>
+  <TypeDefinitions>
+    <SimpleType name="Angle"><Real quantity="Angle" unit="rad" min="-3" max="3"/></SimpleType>
+  </TypeDefinitions>
+  <ModelVariables>
+    <ScalarVariable name="y" valueReference="1" causality="output" variability="continuous">
+      <Real unit="deg"/></ScalarVariable>
+    <ScalarVariable name="u" valueReference="2" causality="input" variability="continuous">
+      <Real declaredType="Angle" start="0"/></ScalarVariable>
+    <ScalarVariable name="w" valueReference="3" causality="input" variability="continuous">
+      <Real declaredType="Angle" unit="deg" max="90" start="0"/></ScalarVariable>
+  </ModelVariables>
+  <ModelStructure><Outputs><Unknown index="1"/></Outputs></ModelStructure>
+</fmiModelDescription>
+"""
+
+
+def test_a_unit_and_range_given_by_the_declared_type_count(tmp_path):
+    """FMI 2.0, 2.2.7: a declaredType's attributes are the variable's defaults (Dymola writes
+    units on the type alone): u of type Angle is in rad with [-3, 3], so a deg output feeds it
+    times pi/180 and 5 is refused; w's own unit and max win over the type's."""
+    (tmp_path / "modelDescription.xml").write_text(DECLARED_TYPE_MD)
+    md = fmpy.read_model_description(str(tmp_path / "modelDescription.xml"), validate=False)
+    _, u, w = md.modelVariables
+    assert u.unit is None  # what fmpy reads: the type's attribute is not copied
+    assert (ssp.unit_of(u), ssp.bound_of(u, "min"), ssp.bound_of(u, "max")) == ("rad", -3.0, 3.0)
+    assert (ssp.unit_of(w), ssp.bound_of(w, "max")) == ("deg", 90.0)
+    units = ssp.fmu_units(md)
+    for dst, factor in (("u", math.pi / 180.0), ("w", 1.0)):
+        c = ssp.Connection(("a", "y"), ("b", dst), 1.0, 0.0, 1)
+        f, o = ssp.connection_factor(c, {"a": md, "b": md}, units)
+        assert (f, o) == (pytest.approx(factor, rel=1e-15), 0.0)
+    assert ssp.out_of_range(u, 5.0) == "5 rad is above the maximum of u, 3 rad"
+    assert ssp.out_of_range(w, 60.0) == ""
+
+
 def test_suppressed_unit_conversion_applies_the_transformation_alone():
     """suppressUnitConversion="true": the transformation replaces the conversion (SSP 1.0)."""
     f, o = ssp.connection_factor(*_connection_between("rad", "deg", 2.0, 1.0, suppress=True))
