@@ -112,7 +112,8 @@ class Component:
 
 @dataclass
 class Connection:
-    """A signal from an output connector to an input connector."""
+    """A signal from an output connector (``start``) to an input connector (``end``), however
+    the .ssd names them."""
 
     start: tuple[str, str]
     end: tuple[str, str]
@@ -438,6 +439,10 @@ def _structure(root: etree._Element, label: str, files: _Files,
         if None in start or None in end:
             raise SystemStructureError(f"{label}:{c.sourceline}: connections to the system's "
                                        "own connectors are not supported")
+        kinds = [getattr(components[e].connectors.get(k), "kind", None)
+                 if e in components else None for e, k in (start, end)]
+        if kinds == ["input", "output"]:  # start and end name no direction: the data flows
+            start, end = end, start       # from the output to the input (SSP 1.0, Connection)
         connections.append(Connection(start, end,
                                        float(lt.get("factor", 1.0)) if lt is not None else 1.0,
                                        float(lt.get("offset", 0.0)) if lt is not None else 0.0,

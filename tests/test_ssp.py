@@ -115,6 +115,28 @@ def test_the_checker_names_the_file_line_and_variable(tmp_path, built, edit, mes
     assert re.search(message, text), text
 
 
+def test_a_connection_may_name_the_input_first(tmp_path, built):
+    """SSP 1.0: a Connection's start and end name no direction, the data flows from the output
+    to the input; wind.wind_x -> aircraft.wind_x written input first is the same connection."""
+    forward = ('startElement="wind" startConnector="wind_x" endElement="aircraft" '
+               'endConnector="wind_x"')
+    backward = ('startElement="aircraft" startConnector="wind_x" endElement="wind" '
+                'endConnector="wind_x"')
+
+    def edit(t: str) -> str:
+        assert forward in t
+        return t.replace(forward, backward)
+
+    structures = []
+    for path in (SSP_SOURCE / "SystemStructure.ssd", _mutated(tmp_path, edit)):
+        with ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"]) as s:
+            mds = {n: fmpy.read_model_description(str(c.path)) for n, c in s.components.items()}
+            ssp.check(s, mds)
+            structures.append(sorted((c.start, c.end) for c in s.connections))
+    assert (("wind", "wind_x"), ("aircraft", "wind_x")) in structures[1]
+    assert structures[1] == structures[0]
+
+
 def test_a_bad_parameter_value_names_its_file_and_line(tmp_path, built):
     """A value that is not a number is reported with the .ssv file and line."""
     path = _mutated(tmp_path, lambda t: t)
