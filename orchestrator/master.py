@@ -581,7 +581,10 @@ class Master:
             status = ""
             if err.status == 5:  # fmi2Pending: an asynchronous doStep, which is not waited for
                 with contextlib.suppress(Exception):
-                    s.fmu.cancelStep()  # then fmi2Terminate and fmi2FreeInstance are allowed
+                    s.fmu.cancelStep()
+                # stepCanceled allows fmi2FreeInstance but not fmi2Terminate (FMI 2.0 4.2.4;
+                # the FMU SDK's MASK_fmi2Terminate): closed as after fmi2Error
+                s.failed_status = max(s.failed_status or 0, 3)
                 status = " (fmi2Pending: this master does not run asynchronous steps)"
             elif err.status in (2, 4):  # fmi2Discard, fmi2Fatal; fmi2Error is the usual
                 status = f" (fmi2{_STATUS[err.status].capitalize()})"
@@ -591,6 +594,13 @@ class Master:
                                   f"{s.last_error(since)}") from None
         finally:
             s.wall += time.perf_counter() - t0
+
+    def set_value(self, component: str, variable: str, value: float | int | bool | str) -> None:
+        """Set one variable of a component (an unconnected input or a tunable parameter); a
+        failing fmi2Set* ends the run as any failed call does (SimulationError, the FMU's
+        status recorded for its closing)."""
+        self._call(component, f"setting {variable}", self.slaves[component].set_value,
+                   variable, value)
 
     def input_slot(self, component: str, variable: str) -> int | None:
         """Index of a connected input in its component's input buffer, or None."""
@@ -625,7 +635,7 @@ class Master:
             s = self.slaves[n]
             self._call(n, "instantiate", s.instantiate)
             for var, value in parameters.get(n, {}).items():
-                self._call(n, f"setting {var}", s.set_value, var, value)
+                self.set_value(n, var, value)
             self._call(n, "setupExperiment", s.fmu.setupExperiment, None, opt.start_time,
                         opt.stop_time)
         for n in self.order:

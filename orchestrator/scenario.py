@@ -192,5 +192,5 @@ class ScenarioRunner:
             elif connected:
                 self.master.override_once(e.component, e.variable, e.value)
             else:
-                self.master.slaves[e.component].set_value(e.variable, e.value)
+                self.master.set_value(e.component, e.variable, e.value)
             self.applied.append((t, e))

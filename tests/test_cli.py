@@ -537,6 +537,41 @@ def test_scenario_file_events_and_command_line_fault(built, tmp_path):
     assert r.summary["false_alarm"] is False
 
 
+def test_a_failing_scenario_set_ends_the_run_as_a_failed_call(built, tmp_path, monkeypatch):
+    """An fmi2SetReal of a scenario event that returns fmi2Error: the run is 'failed' with one
+    line naming the component, the call and the time, its results up to then are written, and
+    that FMU is freed without fmi2Terminate (FMI 2.0, 2.1.3), the others terminated."""
+    import fmpy.fmi2
+    from fmpy.fmi1 import FMICallException
+
+    from orchestrator import master
+
+    real_set, terminated = master.Slave.set_value, []
+
+    def set_value(self, name, value):
+        if self.initialized and name == "rudder_stuck_angle":
+            self.receive(3, "rudder_stuck_angle cannot change now")
+            raise FMICallException("fmi2SetReal", 3)
+        real_set(self, name, value)
+
+    real_terminate = fmpy.fmi2.FMU2Slave.terminate
+    monkeypatch.setattr(master.Slave, "set_value", set_value)
+    monkeypatch.setattr(fmpy.fmi2.FMU2Slave, "terminate", lambda self: (
+        terminated.append(self.instanceName), real_terminate(self))[1])
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('[[event]]\ntime = 1.0\nvariable = "aircraft.rudder_stuck_angle"\n'
+                        'value = 3.0\nunit = "deg"\n')
+    r = simulate(stop_time=2.0, fault="none", scenario_file=str(scenario), plots=False,
+                 progress=False, out_dir=str(tmp_path / "r"))
+    assert r.summary["status"] == "failed"
+    assert r.summary["error"] == ("aircraft: setting rudder_stuck_angle failed at t = 1.000 s: "
+                                  "rudder_stuck_angle cannot change now")
+    assert r.results["time"][-1] == pytest.approx(1.0)
+    assert json.loads((tmp_path / "r" / "summary.json").read_text())["status"] == "failed"
+    assert not any(n.startswith("aircraft") for n in terminated), terminated
+    assert len(terminated) == 4, terminated
+
+
 @pytest.mark.parametrize("fault", ["none", "rudder-stuck"])
 def test_a_rudder_stuck_from_the_start_is_the_runs_fault(built, tmp_path, fault):
     """--set aircraft.rudder_stuck=true (the input's value from the start), with --fault none or

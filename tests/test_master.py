@@ -287,8 +287,10 @@ def test_a_failed_instantiation_names_the_component_and_the_fmus_message(lag_sys
 def test_a_failed_step_is_named_by_what_the_fmu_logged_during_it(lag_system, status, says):
     """The error of a failed doStep carries the message the FMU logged during that call, not a
     warning it logged earlier, and the returned status unless it is fmi2Error. After
-    fmi2Discard, or fmi2Pending (the step cancelled with fmi2CancelStep, as only fmi2GetStatus
-    and fmi2CancelStep may follow it), the FMU is still terminated and freed (FMI 2.0, 4.2.2)."""
+    fmi2Discard the FMU is still terminated and freed (FMI 2.0, 4.2.2); after fmi2Pending the
+    step is cancelled with fmi2CancelStep (only fmi2GetStatus and fmi2CancelStep may follow
+    it) and the FMU freed, not terminated (stepCanceled allows fmi2FreeInstance only: 4.2.4,
+    the FMU SDK's MASK_fmi2Terminate)."""
     from fmpy.fmi1 import FMICallException
 
     structure = ssp.read(lag_system)
@@ -318,7 +320,7 @@ def test_a_failed_step_is_named_by_what_the_fmu_logged_during_it(lag_system, sta
     finally:
         master.close()
         structure.close()
-    assert calls == {2: ["terminate"], 3: [], 5: ["cancel", "terminate"]}[status]
+    assert calls == {2: ["terminate"], 3: [], 5: ["cancel"]}[status]
 
 
 def test_the_log_of_an_fmu_is_bounded_and_its_warnings_counted(lag_system):
