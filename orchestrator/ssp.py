@@ -207,6 +207,23 @@ def _parameter_set(root: etree._Element, label: str, units: dict[str, Unit]) -> 
     return out
 
 
+def uri_path(ref: str, context: str = "") -> str:
+    """The file a ``source`` URI (xs:anyURI, RFC 3986) names: relative to the .ssd (or inside
+    the .ssp) with percent-escapes decoded and '.' segments removed ('./resources/a%20b.fmu'
+    is 'resources/a b.fmu'), or an absolute path for a file: URI. Other schemes are refused."""
+    import posixpath
+    from urllib.parse import unquote, urlsplit
+
+    parts = urlsplit(ref)
+    if parts.scheme == "file":
+        return unquote(parts.path)
+    if parts.scheme and len(parts.scheme) > 1:  # one letter: a Windows drive, not a scheme
+        raise SystemStructureError(f"{context + ': ' if context else ''}source '{ref}': "
+                                   f"{parts.scheme}: URIs are not supported (relative and "
+                                   "file: ones are)")
+    return posixpath.normpath(unquote(parts.path)) if parts.path else ref
+
+
 class _Files:
     """Access to the files an .ssd references, from a folder or an .ssp archive."""
 
@@ -217,10 +234,16 @@ class _Files:
         self.workdir: Path | None = None
 
     def label(self, ref: str) -> str:
-        return f"{self.source}!/{ref}" if self.archive else str(self.source.parent / ref)
+        try:
+            ref = uri_path(ref)
+        except SystemStructureError:  # read() says why, with its context
+            pass
+        inside = self.archive is not None and not Path(ref).is_absolute()
+        return f"{self.source}!/{ref}" if inside else str(self.source.parent / ref)
 
     def read(self, ref: str, context: str) -> bytes:
-        if self.archive:
+        ref = uri_path(ref, context)
+        if self.archive and not Path(ref).is_absolute():
             try:
                 return self.archive.read(ref)
             except KeyError:
@@ -231,7 +254,8 @@ class _Files:
         return path.read_bytes()
 
     def fmu(self, ref: str, context: str) -> Path:
-        if self.archive:
+        ref = uri_path(ref, context)
+        if self.archive and not Path(ref).is_absolute():
             if self.workdir is None:
                 self.workdir = Path(mkdtemp("awes_ssp_"))
             try:
@@ -344,8 +368,9 @@ def bundle(path: str | os.PathLike, fmu_dirs: list[Path] | None = None,
                     if not ref:
                         continue
                     if ref not in members:
-                        member = ref if _safe_member(ref) else (
-                            f"parameters/{len(members)}_{Path(ref).name}")
+                        path = uri_path(ref, f"{source}:{b.sourceline}")
+                        member = path if _safe_member(path) else (
+                            f"parameters/{len(members)}_{Path(path).name}")
                         zf.writestr(member, files.read(ref, f"{source}: parameter file"),
                                     zipfile.ZIP_DEFLATED)
                         members[ref] = member
@@ -490,6 +515,14 @@ def _check_master(el: etree._Element, label: str, components: list[str]) -> None
                                    f"{' '.join(components)}")
 
 
+def _resolved_against_the_ssd(el: etree._Element, where: str) -> None:
+    """Refuse sourceBase="component" (a source inside the component's FMU), which this reader
+    does not resolve; the default, SSD, is."""
+    if el.get("sourceBase", "SSD") != "SSD":
+        raise SystemStructureError(f"{where}: sourceBase '{el.get('sourceBase')}' is not "
+                                   "supported (the default, SSD, is)")
+
+
 @dataclass
 class _Entry:
     """One ssm:MappingEntry: parameter ``source`` of the set applied as ``target``."""
@@ -509,9 +542,7 @@ def _mapping(pm: etree._Element, label: str, files: _Files) -> list[_Entry]:
     if kind != PARAMETER_MAPPING:
         raise SystemStructureError(f"{where}: type '{kind}' is not supported "
                                    f"({PARAMETER_MAPPING} is)")
-    if pm.get("sourceBase", "SSD") != "SSD":
-        raise SystemStructureError(f"{where}: sourceBase '{pm.get('sourceBase')}' is not "
-                                   "supported (the default, SSD, is)")
+    _resolved_against_the_ssd(pm, where)
     src = pm.get("source")
     inline = pm.find("ssm:ParameterMapping", NS)
     if src and inline is not None:
@@ -582,6 +613,7 @@ def _bindings(element: etree._Element, label: str, files: _Files,
     for b in element.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
         found: list[Parameter] = []
         src = b.get("source")
+        _resolved_against_the_ssd(b, f"{label}:{b.sourceline}: parameter binding")
         if src:
             ref_label = files.label(src)
             root = _parse(files.read(src, f"{label}:{b.sourceline}"), ref_label,

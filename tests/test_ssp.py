@@ -137,6 +137,53 @@ def test_a_connection_may_name_the_input_first(tmp_path, built):
     assert structures[1] == structures[0]
 
 
+def _archive_with_ssd(tmp_path: Path, built, edit) -> Path:
+    """The built reference archive with its SystemStructure.ssd edited."""
+    out = tmp_path / "edited.ssp"
+    with zipfile.ZipFile(built["ssp:SystemStructure"]) as src, zipfile.ZipFile(out, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "SystemStructure.ssd":
+                data = edit(data.decode()).encode()
+            dst.writestr(item, data)
+    return out
+
+
+def test_sources_are_read_as_uris(tmp_path, built):
+    """A source is an xs:anyURI (RFC 3986): inside an archive './resources/wind.fmu' and a
+    percent-escaped 'parameters/w%69nd.ssv' name the same members, and the system reads as the
+    built one; a scheme other than file: is one line naming the source."""
+    def escaped(t: str) -> str:
+        assert 'source="resources/' in t and 'source="parameters/wind.ssv"' in t
+        return t.replace('source="resources/', 'source="./resources/').replace(
+            'source="parameters/wind.ssv"', 'source="parameters/w%69nd.ssv"')
+
+    values = []
+    for path in (built["ssp:SystemStructure"], _archive_with_ssd(tmp_path, built, escaped)):
+        with ssp.read(path) as s:
+            values.append({(n, k): p.value for n, c in s.components.items()
+                           for k, p in c.parameters.items()})
+    assert values[0] and values[1] == values[0]
+    web = _archive_with_ssd(tmp_path, built, lambda t: t.replace(
+        'source="resources/winch.fmu"', 'source="https://example.org/winch.fmu"'))
+    with pytest.raises(ssp.SystemStructureError,
+                       match=r"source 'https://example\.org/winch\.fmu': https: URIs are not "
+                             r"supported \(relative and file: ones are\)"):
+        ssp.read(web)
+
+
+def test_a_source_resolved_against_the_component_is_refused(tmp_path, built):
+    """sourceBase="component" (a parameter set inside the FMU) is refused, naming the binding,
+    not read from beside the .ssd."""
+    path = _mutated(tmp_path, lambda t: t.replace(
+        '<ssd:ParameterBinding source="parameters/winch.ssv"/>',
+        '<ssd:ParameterBinding source="parameters/winch.ssv" sourceBase="component"/>'))
+    with pytest.raises(ssp.SystemStructureError,
+                       match=r"SystemStructure\.ssd:\d+: parameter binding: sourceBase "
+                             r"'component' is not supported \(the default, SSD, is\)"):
+        _check(path)
+
+
 def test_a_bad_parameter_value_names_its_file_and_line(tmp_path, built):
     """A value that is not a number is reported with the .ssv file and line."""
     path = _mutated(tmp_path, lambda t: t)
