@@ -206,6 +206,15 @@ class MasterOptions:
         """Whether every step is ``step`` long (the stop time is on the step grid)."""
         return (self.stop_time - self.start_time) / self.step > self.n_steps - 1e-9
 
+    @property
+    def declared_stop_time(self) -> float:
+        """The stopTime fmi2SetupExperiment gives the FMUs: the stop time, or where the last
+        uniform step ends if that is later (start + (n - 1) h + h can pass it by an ulp, or
+        by the 1e-9 h stretch of :attr:`n_steps`), as an FMU may refuse to step past it
+        (FMI 2.0, 2.1.6)."""
+        end = self.point(self.n_steps - 1) + self.step if self.uniform else self.stop_time
+        return max(self.stop_time, end)
+
 
 def read_description(fmu_path: Path) -> ModelDescription:
     """fmpy's model description of an FMU; FmuError naming the file if it cannot be read."""
@@ -637,7 +646,7 @@ class Master:
             for var, value in parameters.get(n, {}).items():
                 self.set_value(n, var, value)
             self._call(n, "setupExperiment", s.fmu.setupExperiment, None, opt.start_time,
-                        opt.stop_time)
+                        opt.declared_stop_time)
         for n in self.order:
             self._call(n, "enterInitializationMode", self.slaves[n].fmu.enterInitializationMode)
         for n in self.order:

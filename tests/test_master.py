@@ -323,6 +323,27 @@ def test_a_failed_step_is_named_by_what_the_fmu_logged_during_it(lag_system, sta
     assert calls == {2: ["terminate"], 3: [], 5: ["cancel"]}[status]
 
 
+@pytest.mark.parametrize("step, stop", [(0.1, 0.3), (0.1, 0.7), (0.25, 1.0), (0.3, 1.0)])
+def test_no_step_passes_the_declared_stop_time(lag_system, monkeypatch, step, stop):
+    """FMI 2.0, 2.1.6: an FMU may refuse to step past the stopTime of fmi2SetupExperiment. With
+    0.1 s steps to 0.3 s the last step ends at 0.1 + 0.1 + 0.1 = 0.30000000000000004: the
+    declared stopTime is that end (the stop time itself where the grid meets it, and for a
+    shorter last step), and no doStep ends past it."""
+    import fmpy.fmi2
+
+    declared, ends = [], []
+    real_setup, real_step = fmpy.fmi2.FMU2Slave.setupExperiment, Slave.do_step
+    monkeypatch.setattr(fmpy.fmi2.FMU2Slave, "setupExperiment",
+                        lambda self, tol, start, stop_time: (declared.append(stop_time),
+                                                            real_setup(self, tol, start,
+                                                                       stop_time))[1])
+    monkeypatch.setattr(Slave, "do_step", lambda self, t, h, final: (
+        ends.append(t + h), real_step(self, t, h, final))[1])
+    run(lag_system, "gauss-seidel", step, stop=stop)
+    assert len(set(declared)) == 1 and max(ends) <= declared[0]
+    assert declared[0] == pytest.approx(stop, abs=1e-12) and declared[0] >= stop
+
+
 def test_the_log_of_an_fmu_is_bounded_and_its_warnings_counted(lag_system):
     """An FMU that logs at every step keeps the last MESSAGES_KEPT messages in memory, counts
     them all, and counts its warnings with the first one's text."""
