@@ -222,6 +222,10 @@ def report(s: dict, out_dir: Path) -> str:
                      + (f" ({', '.join(after)})" if after else ""))
     if s.get("ground_contact_time_s") is not None:
         lines.append(f"ground contact at {s['ground_contact_time_s']:.2f} s")
+    if s.get("ended_by"):
+        e = s["ended_by"]
+        lines.append(f"ended by {e['component']} at {e['time_s']:.2f} s (fmi2Terminated): "
+                     f"{e['message']}")
     if "avg_distance_to_reference_m" in s:
         lines.append(f"distance to the reference: {f('avg_distance_to_reference_m')} average, "
                      f"{f('max_distance_to_reference_m')} max")

@@ -52,6 +52,7 @@ from fmpy.fmi2 import (
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2Terminated,
 )
 
 from . import ssp
@@ -172,6 +173,16 @@ def _remove_extracted() -> None:
 
 class SimulationError(RuntimeError):
     """A failure during the run, stated in one line (component, time, FMU message)."""
+
+
+class FmuTerminated(Exception):  # noqa: N818 - not an error: the model ends the run
+    """A component asked to end the simulation: its fmi2DoStep returned fmi2Discard and
+    fmi2GetBooleanStatus(fmi2Terminated) says so (FMI 2.0, 4.2.3; a Modelica terminate(), say).
+    The run ends completed at the step's start, the last communication point all reached."""
+
+    def __init__(self, component: str, time: float, message: str) -> None:
+        super().__init__(f"{component} ended the simulation at t = {time:.3f} s: {message}")
+        self.component, self.time, self.message = component, time, message
 
 
 class FmuError(ValueError):
@@ -371,11 +382,24 @@ class Slave:
     def do_step(self, t: float, h: float, final: bool) -> None:
         """fmi2DoStep. A step that returns fmi2Warning without logging one (FMI 2.0 asks the
         FMU to log it, but its logging categories may filter it out) is counted as a warning."""
-        logged = self.warnings
-        status = self.fmu.fmi2DoStep(self.fmu.component, t, h, final)
+        logged, since = self.warnings, self.received
+        try:
+            status = self.fmu.fmi2DoStep(self.fmu.component, t, h, final)
+        except FMICallException as err:
+            if err.status == 2 and self._wants_to_terminate():
+                raise FmuTerminated(self.name, t, self.last_error(since)) from None
+            raise
         if status == 1 and self.warnings == logged:
             self.receive(1, f"fmi2DoStep returned fmi2Warning at t = {t:.3f} s without a "
                             "message")
+
+    def _wants_to_terminate(self) -> bool:
+        """After fmi2Discard from fmi2DoStep: fmi2GetBooleanStatus(fmi2Terminated) (False when
+        the FMU cannot tell: it returns fmi2Discard there too)."""
+        try:
+            return bool(self.fmu.getBooleanStatus(fmi2Terminated))
+        except Exception:
+            return False
 
     def last_error(self, since: int = 0) -> str:
         """Why a call failed: the FMU's last message with a failing status (discard, error,
@@ -553,6 +577,7 @@ class Master:
         self._uniform = options.uniform  # every step h, the last one too (see step)
         self.k = 0
         self.time = options.start_time
+        self.ended_by: dict | None = None  # the component that ended the run (FmuTerminated)
         # the states saved and not yet freed: while there are any, a step tells the FMUs that
         # their state may be set back before it (noSetFMUStatePriorToCurrentPoint false)
         self._saved: weakref.WeakSet[MasterState] = weakref.WeakSet()
@@ -727,6 +752,7 @@ class Master:
             self.routes[n].held[:] = held
             self.routes[n].once[:] = once
         self.k, self.time = state.k, state.time
+        self.ended_by = None  # a saved state is one every component stepped on from
 
     def free_state(self, state: MasterState) -> None:
         """fmi2FreeFMUstate for every FMU state in ``state`` (safe to call more than once)."""

@@ -26,7 +26,14 @@ import numpy as np
 from . import scenario as scen
 from . import ssp
 from .build import BUILD_DIR, SSP_SOURCE, build_all
-from .master import Master, MasterOptions, SimulationError, Slave, read_cosimulation_description
+from .master import (
+    FmuTerminated,
+    Master,
+    MasterOptions,
+    SimulationError,
+    Slave,
+    read_cosimulation_description,
+)
 from .observers import CsvWriter, Observer, Progress, Recorder
 from .scratch import mkdtemp
 from .summary import distance_to_reference, summarize
@@ -627,7 +634,9 @@ def _advance(master: Master, runner: scen.ScenarioRunner, obs: list[Observer],
              first: bool = False) -> tuple[str, str | None]:
     """Step from the master's point to the stop time (or the ground), every point to the
     observers (the current one too if ``first``); ``saves`` may save the state at each point
-    before its events. Returns the status (completed, interrupted, failed) and error."""
+    before its events. Returns the status (completed, interrupted, failed) and error; a
+    component that ends the simulation (FmuTerminated) completes it, noted in
+    ``master.ended_by``."""
     status, error = "failed", None
     try:
         if first:
@@ -647,6 +656,10 @@ def _advance(master: Master, runner: scen.ScenarioRunner, obs: list[Observer],
     except KeyboardInterrupt as err:
         status = "interrupted"
         error = stop_reason(err)
+    except FmuTerminated as err:  # the model's own end (fmi2Terminated): a completed run
+        status = "completed"
+        master.ended_by = {"component": err.component, "time_s": err.time,
+                           "message": err.message}
     except SimulationError as err:  # keep what was computed: summary, plots, results.csv
         if stop.received is not None:  # a second signal, raised inside an FMU's code
             status = "interrupted"
@@ -787,6 +800,7 @@ class _Run:
             "algorithm": self.mopt.algorithm,
             "step_s": self.mopt.step,
             "order": self.master.order,
+            "ended_by": self.master.ended_by,
             "ground_contact_time_s": (float(res["time"][-1]) if len(res) and
                                       "aircraft.altitude" in res.dtype.names and
                                       res["aircraft.altitude"][-1] < 0.0 else None),

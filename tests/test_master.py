@@ -344,6 +344,52 @@ def test_no_step_passes_the_declared_stop_time(lag_system, monkeypatch, step, st
     assert declared[0] == pytest.approx(stop, abs=1e-12) and declared[0] >= stop
 
 
+def test_an_fmu_that_ends_the_simulation_completes_the_run(built, tmp_path, monkeypatch):
+    """A doStep returning fmi2Discard with fmi2GetBooleanStatus(fmi2Terminated) true (FMI 2.0,
+    4.2.3; a Modelica terminate()): the run is completed at that step's start, the summary
+    names the component, the time and its message, and every FMU is terminated and freed. A
+    Discard without it (the FMU cannot tell) stays a failure."""
+    import fmpy.fmi2
+    from fmpy.fmi1 import FMICallException
+
+    from orchestrator.simulation import simulate
+
+    real_instantiate, terminated = Slave.instantiate, []
+
+    def instantiate(self):
+        real_instantiate(self)
+        if self.name == "wind":
+            real_step = self.fmu.fmi2DoStep
+
+            def do_step(c, t, h, final):
+                if t >= 1.0 - 1e-9:
+                    self.receive(2, "wind record ends")
+                    raise FMICallException("fmi2DoStep", 2)
+                return real_step(c, t, h, final)
+
+            self.fmu.fmi2DoStep = do_step
+            self.fmu.getBooleanStatus = lambda kind: kind == fmpy.fmi2.fmi2Terminated and ends
+
+    real_terminate = fmpy.fmi2.FMU2Slave.terminate
+    monkeypatch.setattr(Slave, "instantiate", instantiate)
+    monkeypatch.setattr(fmpy.fmi2.FMU2Slave, "terminate", lambda self: (
+        terminated.append(self.instanceName), real_terminate(self))[1])
+    for ends in (True, False):
+        terminated.clear()
+        r = simulate(fault="none", stop_time=3.0, plots=False, progress=False,
+                     out_dir=str(tmp_path / f"r{ends}"))
+        assert r.results["time"][-1] == pytest.approx(1.0)
+        if ends:
+            assert (r.summary["status"], r.summary["error"]) == ("completed", None)
+            assert r.summary["ended_by"] == {"component": "wind", "time_s": pytest.approx(1.0),
+                                             "message": "wind record ends"}
+            assert len(terminated) == 5, terminated
+        else:
+            assert r.summary["status"] == "failed" and r.summary["ended_by"] is None
+            assert "wind: doStep failed (fmi2Discard) at t = 1.000 s: wind record ends" == \
+                r.summary["error"]
+
+
 def test_the_log_of_an_fmu_is_bounded_and_its_warnings_counted(lag_system):
     """An FMU that logs at every step keeps the last MESSAGES_KEPT messages in memory, counts
     them all, and counts its warnings with the first one's text."""
