@@ -624,6 +624,7 @@ class Master:
                 status = f" (fmi2{_STATUS[err.status].capitalize()})"
             if err.status in (3, 4):  # fmi2Error, fmi2Fatal: the instance cannot go on
                 s.failed_status = max(s.failed_status or 0, err.status)
+                self._spread_fatal()  # before any other call: freeing a saved state, say
             raise SimulationError(f"{name}: {what} failed{status} at t = {self.time:.3f} s: "
                                   f"{s.last_error(since)}") from None
         finally:
@@ -763,12 +764,17 @@ class Master:
             if s.instantiated and s.failed_status != 4:
                 self._call(n, "fmi2FreeFMUstate", s.fmu.freeFMUstate, fmu_state)
 
-    def close(self) -> None:
-        """Terminate and free every FMU (safe to call more than once). After an fmi2Fatal no
-        instance of that FMU is called again (FMI 2.0, 2.1.3)."""
+    def _spread_fatal(self) -> None:
+        """After an fmi2Fatal no instance of that FMU is called again: its computations are
+        "irreparably corrupted for all FMU instances" (FMI 2.0, 2.1.3)."""
         fatal = {s.unzipdir for s in self.slaves.values() if s.failed_status == 4}
         for s in self.slaves.values():
             if s.unzipdir in fatal:
                 s.failed_status = 4
+
+    def close(self) -> None:
+        """Terminate and free every FMU (safe to call more than once), none of an FMU that
+        returned fmi2Fatal (:meth:`_spread_fatal`)."""
+        self._spread_fatal()
         for s in self.slaves.values():
             s.close()

@@ -245,6 +245,8 @@ def test_closing_follows_the_fmi_state_machine(lag_system, stage, status, expect
 
             with pytest.raises(SimulationError, match="A: doStep failed"):
                 master._call("A", "doStep", fail)
+            # at once, not only when closing: no other call (freeing a state) may reach B
+            assert slaves["B"].failed_status == (4 if status == 4 else None)
         for n, sl in slaves.items():
             real_terminate, real_free = sl.fmu.terminate, sl.fmu.fmi2FreeInstance
             sl.fmu.terminate = lambda n=n, f=real_terminate: (calls[n].append("terminate"), f())
