@@ -21,6 +21,7 @@ import csv
 import itertools
 import json
 import math
+import shlex
 import sys
 import time
 from collections.abc import Callable
@@ -31,13 +32,22 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .cli import add_cluster_options, add_study_options, positive
-from .parallel import check_environment, dask_client, environment, run_one, system_archive
+from .parallel import (
+    ClusterError,
+    EnvironmentMismatch,
+    check_environment,
+    dask_client,
+    environment,
+    run_one,
+    system_archive,
+)
 from .simulation import Branches
 from .ssp import content_digest, parse_replacements
 from .summary import Columns, distance_to_reference
 
 if TYPE_CHECKING:
     import argparse
+    from collections.abc import Iterator
     from typing import TextIO
 
     from distributed import Future
@@ -86,14 +96,15 @@ def replay_commands(row: dict, stop_time: float, out: str, system: str = ""
     """The two `awes-cosim run` commands that recompute a row alone (``system``: the structure
     and --replace arguments of a campaign on another system)."""
     common = (f"{system + ' ' if system else ''}--wind {row['wind_mps']} --seed {row['seed']} "
-              f"--stop-time {stop_time:g} --no-plots")
-    ref = f"{out}/replay_{row['run']}_no_fault"
+              f"--stop-time {stop_time:.17g} --no-plots")  # a stop time's every digit
+    ref = shlex.quote(f"{out}/replay_{row['run']}_no_fault")
+    fault_out = shlex.quote(f"{out}/replay_{row['run']}_fault")
     aftc = "--set=controller.aftc_enabled=true " if row.get("aftc_forced") else ""
     return (f"awes-cosim run {common} --fault none --out {ref}",
             f"awes-cosim run {common} {aftc}--fault rudder-stuck "
             f"--fault-time {row['fault_time_s']} "
             f"--fault-value {float(row.get('fault_value_deg') or 0.0):g} "
-            f"--reference {ref} --out {out}/replay_{row['run']}_fault")
+            f"--reference {ref} --out {fault_out}")
 
 
 OWNED = {"wind.mean_speed": "drawn in --wind-min..--wind-max", "wind.seed": "drawn from --seed",
@@ -142,6 +153,9 @@ def pair_task(archive: bytes, run: int, choice: dict, stop_time: float, fault_af
         s, cols = run_["summary"], run_["columns"]
         if s["status"] == "failed" or not cols:  # or ended before its first step
             return {**row, "status": f"fault run {s['status']}: {s.get('error')}"}
+        if tf + period > float(ref["columns"]["time"][-1]) + 1e-6:  # as --reference refuses it
+            return {**row, "status": f"the comparison window {tf:.2f}-{tf + period:.2f} s ends "
+                                     f"after --stop-time {stop_time:g} s"}
         avg, mx = distance_to_reference(cols, ref["columns"], tf, period)
         row[f"{prefix}avg_distance_m"] = avg
         row[f"{prefix}max_distance_m"] = mx
@@ -157,18 +171,34 @@ def pair_task(archive: bytes, run: int, choice: dict, stop_time: float, fault_af
 TASK_FAILED = "task failed"  # status of a row whose Dask task raised (a lost worker, say)
 
 
-def _read_done(path: Path) -> dict[int, dict]:
-    """The rows campaign.csv holds; rows whose task failed are dropped from the file (rewritten
+def _row_run(r: dict) -> int | None:
+    """A table row's run number, or None for a row that is not whole: cut off (a field missing
+    or the file's last line without its newline: a full disk, a killed job), or with extra
+    fields."""
+    if None in r or any(v is None for v in r.values()):
+        return None
+    try:
+        return int(r["run"])
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def _read_done(path: Path, rewrite: bool = True) -> dict[int, dict]:
+    """The rows campaign.csv holds; rows whose task failed, and rows that are not whole (see
+    :func:`_row_run`), are left out and, with ``rewrite``, dropped from the file (rewritten
     atomically) so that a resumed campaign computes them again."""
     if not path.exists():
         return {}
-    with path.open() as f:
-        reader = csv.DictReader(f)
-        rows = {int(r["run"]): r for r in reader if r.get("run")}
-    kept = {i: r for i, r in rows.items() if not r.get("status", "").startswith(TASK_FAILED)}
+    text = path.read_text()
+    lines = text.splitlines(keepends=True)
+    cut = bool(lines) and not lines[-1].endswith("\n")  # the last row was cut off
+    reader = csv.DictReader(lines[:-1] if cut else lines)
+    rows = list(reader)
+    whole = {_row_run(r): r for r in rows if _row_run(r) is not None}
+    kept = {i: r for i, r in whole.items() if not r.get("status", "").startswith(TASK_FAILED)}
     for r in kept.values():
         r.setdefault("fault_value_deg", "0")  # a table of a version that stuck it at 0 only
-    if len(kept) < len(rows) or reader.fieldnames != FIELDS:
+    if rewrite and (len(kept) < len(rows) or cut or reader.fieldnames != FIELDS):
         tmp = path.with_suffix(".csv.tmp")
         with tmp.open("w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
@@ -252,8 +282,6 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
     ``overrides`` (--set COMPONENT.PARAMETER=VALUE) apply to every run; the rudder sticks at
     an angle drawn uniform in +/-``fault_value_max`` deg (0: at 0 deg, the paper's fault).
     """
-    import shlex
-
     from .simulation import UsageError, refuse_owned
 
     if runs < 1:
@@ -287,7 +315,13 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                 "fault_value_max": fault_value_max, "system_digest": content_digest(archive)}
     settings_file = out / "campaign.json"
     if settings_file.exists() and table.exists():
-        recorded = json.loads(settings_file.read_text())
+        try:
+            recorded = json.loads(settings_file.read_text())
+            if not isinstance(recorded, dict):
+                raise ValueError("not a JSON object")
+        except ValueError as err:
+            raise UsageError(f"{settings_file}: not a campaign's settings ({err}); use another "
+                             "--out") from None
         before = {"system": [], "overrides": [], "fault_value_max": 0.0,
                   "system_digest": settings["system_digest"],  # older folders lack it
                   **recorded}
@@ -300,16 +334,19 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
         differences = settings_differences(before, settings)
         if differences:
             raise UsageError(f"{out}: " + "; ".join(differences) + "; use another --out")
-    new_file = not table.exists()
-    done = _read_done(table)
+    done = _read_done(table, rewrite=False)  # to plan: read again under the lock below
     todo = [i for i in range(runs) if i not in done]
-    if not new_file:
+    if table.exists():
         log(resume_line(table, runs, done))
     # the cluster first: a scheduler that cannot be reached leaves --out as it was
     with (dask_client(workers, scheduler, scheduler_file) if todo
-          else contextlib.nullcontext()) as client:
-        out.mkdir(parents=True, exist_ok=True)
-        settings_file.write_text(json.dumps(settings, indent=2) + "\n")
+          else contextlib.nullcontext()) as client, _only_campaign_in(out):
+        new_file = not table.exists()
+        done = _read_done(table)
+        todo = [i for i in range(runs) if i not in done]
+        tmp = settings_file.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(settings, indent=2) + "\n")
+        tmp.replace(settings_file)
         bar = _Bar(len(todo), enabled=progress)
         with table.open("a", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
@@ -326,7 +363,11 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                                          pure=False): i
                            for i in todo}
                 for fut in as_completed(futures):
-                    row = task_row(fut, futures[fut], choices[futures[fut]])
+                    run = futures.pop(fut)  # a finished row's result is not kept on the cluster
+                    if fut.status == "error" and isinstance(fut.exception(),
+                                                            EnvironmentMismatch):
+                        raise ClusterError(str(fut.exception()))  # or it fails every row it gets
+                    row = task_row(fut, run, choices[run])
                     if row.get("fault_time_s") is not None:
                         row["replay_reference"], row["replay_fault"] = replay_commands(
                             row, stop_time, str(out),
@@ -336,12 +377,35 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                     done[row["run"]] = {k: _cell(row.get(k)) for k in FIELDS}
                     bar.step()
         bar.close()
-    rows = [done[i] for i in sorted(done)]  # what campaign.csv holds, also beyond --runs
-    plot_campaign(rows, out, no_aftc_too)
-    (out / "campaign_summary.json").write_text(
-        json.dumps(summarize_campaign(rows, wind_min, wind_max, fault_value_max=fault_value_max),
-                   indent=2) + "\n")
+        rows = [done[i] for i in sorted(done)]  # what campaign.csv holds, also beyond --runs
+        plot_campaign(rows, out, no_aftc_too)
+        (out / "campaign_summary.json").write_text(json.dumps(summarize_campaign(
+            rows, wind_min, wind_max, fault_value_max=fault_value_max), indent=2) + "\n")
     return rows
+
+
+@contextlib.contextmanager
+def _only_campaign_in(out: Path) -> Iterator[None]:
+    """Make ``out`` and hold a lock on out/.campaign.lock while the campaign reads and writes
+    it: a second campaign on the same folder (a requeued batch job that overlaps the first) is
+    one line, not the same rows computed twice into one table. An flock (fcntl),
+    which Linux's NFS client turns into a POSIX lock; without fcntl there is no lock."""
+    from .simulation import UsageError
+
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    with (out / ".campaign.lock").open("a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise UsageError(f"{out}: another campaign is running in this folder (it holds "
+                             f"{out / '.campaign.lock'}); wait for it or use another --out"
+                             ) from None
+        yield
 
 
 def resume_line(table: Path, runs: int, done: dict[int, dict]) -> str:

@@ -187,12 +187,15 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
     wall0 = time.perf_counter()
     with dask_client(workers, scheduler, scheduler_file) as client:
         out.mkdir(parents=True, exist_ok=True)  # the cluster first: if unreachable, no --out
+        if keep_runs and (scheduler or scheduler_file):
+            log(f"note: --keep-runs: the workers write each run's files into "
+                f"{out.resolve() / 'runs'}, which must be a folder they all see")
         shared = client.scatter(archive, broadcast=True)
 
         def submit(name: str, changes: tuple[str, ...], branches: Branches | None = None,
                    **kw: object) -> Future:
             opts = {**base, **kw, "overrides": list(changes),
-                    "out_dir": str(out / "runs" / name)}
+                    "out_dir": str(out.resolve() / "runs" / name)}  # written by the worker
             return client.submit(run_one, shared, opts, FIGURE_COLUMNS, environment(),
                                  branches, pure=False)
 

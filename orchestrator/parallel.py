@@ -45,6 +45,11 @@ class ClusterError(RuntimeError):
     """The Dask cluster cannot run the study (no workers, say), stated in one line."""
 
 
+class EnvironmentMismatch(ClusterError):  # noqa: N818 - a ClusterError, named for what it is
+    """A worker runs other code or packages than the study (:func:`environment_mismatch`): its
+    rows would not replay here, and it would fail every task it is given, fast."""
+
+
 @functools.cache
 def environment() -> dict[str, str]:
     """What a worker's results depend on besides the FMUs it is sent: the master's own code
@@ -167,7 +172,7 @@ def dask_client(workers: int = 2, scheduler: str | None = None,
                         f"some with: {start})") from None
             mismatch = environment_mismatch(environment(), client.run(environment))
             if mismatch:
-                raise ClusterError(mismatch)
+                raise EnvironmentMismatch(mismatch)
             threads = max(client.nthreads().values(), default=1)
             if threads > 1:
                 print(f"awes-cosim: note: the workers of {scheduler} run up to {threads} threads "
@@ -183,8 +188,10 @@ def dask_client(workers: int = 2, scheduler: str | None = None,
     main = threading.current_thread() is threading.main_thread()  # signals are set there only
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     try:
+        # dashboard_address=None still starts the dashboard, on port 8787, with a warning on
+        # stderr when that port is taken (distributed 2026.11): a free port instead
         cluster = LocalCluster(n_workers=max(1, int(workers)), threads_per_worker=1,
-                               processes=True, dashboard_address=None,
+                               processes=True, dashboard_address=":0",
                                silence_logs=logging.ERROR)
     finally:
         if main:  # None: a handler not set from Python, taken as the default
@@ -244,8 +251,9 @@ TRAJECTORY = ("time", "aircraft.x", "aircraft.y", "aircraft.z")
 
 
 def check_environment(expected: dict[str, str] | None) -> None:
-    """In a task: RuntimeError naming the difference when this worker does not run the study's
-    ``expected`` :func:`environment` (a worker that joined after the study's first check)."""
+    """In a task: EnvironmentMismatch naming the difference when this worker does not run the
+    study's ``expected`` :func:`environment` (a worker that joined after the study's first
+    check); the campaign stops on it, one line, keeping the rows it finished."""
     if expected is None or environment() == expected:
         return
     try:
@@ -254,7 +262,7 @@ def check_environment(expected: dict[str, str] | None) -> None:
         where = get_worker().address
     except (ImportError, ValueError):
         where = f"process {os.getpid()}"
-    raise RuntimeError(environment_mismatch(expected, {where: environment()}))
+    raise EnvironmentMismatch(environment_mismatch(expected, {where: environment()}))
 
 
 def run_one(archive: bytes, options: dict, columns: tuple[str, ...] = TRAJECTORY,

@@ -7,6 +7,7 @@ import csv
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import time
@@ -286,6 +287,96 @@ def test_a_failed_task_is_a_row_and_is_recomputed_on_resume(tmp_path):
     assert sorted(done) == [0, 2]  # a physical failure is a result; a lost task is not
     with table.open() as f:
         assert [r["run"] for r in csv.DictReader(f)] == ["0", "2"]
+
+
+def test_a_table_cut_off_mid_row_resumes_without_the_cut_row(tmp_path):
+    """A full disk or a killed job can leave campaign.csv's last row cut off (no newline, some
+    fields missing or the last one short) and a row with fields missing: reading the table for
+    a resume leaves both out and rewrites the file whole, ending in a newline, so the next row
+    starts its own line; to plan (rewrite=False) the file is not touched."""
+    from orchestrator.campaign import FIELDS, _read_done
+
+    table = tmp_path / "campaign.csv"
+    with table.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
+        w.writeheader()
+        w.writerows([{"run": 0, "status": "completed"}, {"run": 1, "status": "completed"}])
+    whole = table.read_text()
+    for cut, kept in ((whole + "2,9.1,77,", [0, 1]),  # row 2 cut off
+                      (whole[:-3], [0]),  # row 1 cut inside its last field: not half-kept
+                      (whole.replace("\n1,", "\n1,,", 1) + "3,8.2\n", [0])):  # malformed
+        table.write_text(cut)
+        assert sorted(_read_done(table, rewrite=False)) == kept
+        assert table.read_text() == cut
+        assert sorted(_read_done(table)) == kept
+        text = table.read_text()
+        assert text.endswith("\n")
+        assert [int(r["run"]) for r in csv.DictReader(text.splitlines())] == kept
+
+
+def test_replay_commands_quote_the_folder_and_keep_the_stop_time(tmp_path):
+    """A --out with a space stays one argument in both replay commands, and the stop time
+    keeps its every digit (12345.75, not 12345.8)."""
+    import shlex
+
+    from orchestrator.campaign import replay_commands
+
+    row = {"run": 4, "wind_mps": 9.5, "seed": 3, "fault_time_s": 41.27, "fault_value_deg": 0.0}
+    ref, fault = (shlex.split(c) for c in replay_commands(row, 12345.75, "/tmp/my runs"))
+    assert ref[ref.index("--out") + 1] == "/tmp/my runs/replay_4_no_fault"
+    assert fault[fault.index("--reference") + 1] == "/tmp/my runs/replay_4_no_fault"
+    assert fault[fault.index("--out") + 1] == "/tmp/my runs/replay_4_fault"
+    assert ref[ref.index("--stop-time") + 1] == "12345.75"
+    assert shlex.split(replay_commands(row, 70.0, "c")[0])[6:8] == ["--stop-time", "70"]
+
+
+def test_one_campaign_at_a_time_in_a_folder(tmp_path):
+    """While a campaign holds its folder's lock, a second one on it is one line (a requeued
+    batch job overlapping the first), before it reads or writes the table."""
+    from orchestrator.campaign import _only_campaign_in
+    from orchestrator.simulation import UsageError
+
+    out = tmp_path / "c"
+    with _only_campaign_in(out):
+        with pytest.raises(UsageError, match=rf"^{re.escape(str(out))}: another campaign is "
+                                             r"running in this folder"):
+            with _only_campaign_in(out):
+                pass
+    with _only_campaign_in(out):  # released when the first one ends
+        pass
+
+
+def test_a_campaign_stops_at_a_worker_with_other_code(built, tmp_path, monkeypatch):
+    """Tasks on a worker whose code differs from the study's (one that joined after the start
+    check) raise EnvironmentMismatch: the campaign stops with that one line, exit code 1,
+    instead of turning every row the worker takes into a 'task failed' row."""
+    from orchestrator import campaign, parallel
+    from orchestrator.cli import classify
+
+    real = parallel.environment()
+    monkeypatch.setattr(campaign, "environment", lambda: {**real, "numpy": "0.0"})
+    out = tmp_path / "c"
+    with pytest.raises(parallel.ClusterError) as err:
+        run_campaign(out, 3, workers=1, stop_time=40.0, fault_after=20.0, progress=False,
+                     log=lambda _: None)
+    assert re.fullmatch(r"worker tcp://\S+ runs numpy \S+, the study 0\.0: install the same "
+                        r"awes-cosim and packages on every worker, or its rows would not "
+                        r"replay here", str(err.value)), str(err.value)
+    assert classify(err.value) == (1, str(err.value))
+    assert (out / "campaign.csv").read_text().count("\n") == 1  # the header, no failed rows
+
+
+def test_a_row_whose_window_passes_the_stop_time_says_so(built):
+    """--stop-time 40 with a fault after 30 s: one loop period from the fault ends after the
+    runs do, so the row has no distances (they would cover part of a loop) but a status that
+    says why, and no replay that --reference would refuse."""
+    from orchestrator.campaign import pair_task
+    from orchestrator.parallel import system_archive
+
+    row = pair_task(system_archive(), 0, draw(7, 0, 8.0, 14.0), 40.0, 30.0, False)
+    assert re.fullmatch(r"the comparison window 3\d\.\d\d-4\d\.\d\d s ends after --stop-time "
+                        r"40 s", row["status"]), row
+    assert row.get("avg_distance_m") is None and row["fault_time_s"] > 30.0
 
 
 def test_a_no_fault_run_without_loops_says_so(monkeypatch):
