@@ -825,6 +825,21 @@ def test_a_campaign_does_not_resume_on_another_system(built, tmp_path):
     assert json.loads((out / "campaign.json").read_text())["system_digest"] == "0" * 16
 
 
+@pytest.mark.parametrize("text", ["", "[1, 2]"])
+def test_a_campaign_json_that_is_not_settings_is_named(built, tmp_path, text):
+    """An empty or foreign campaign.json beside a table: one line naming the file."""
+    from orchestrator.campaign import FIELDS
+    from orchestrator.simulation import UsageError
+
+    out = tmp_path / "c"
+    out.mkdir()
+    (out / "campaign.json").write_text(text)
+    (out / "campaign.csv").write_text(",".join(FIELDS) + "\n")
+    with pytest.raises(UsageError, match=rf"^{re.escape(str(out / 'campaign.json'))}: not a "
+                                         r"campaign's settings \(.+\); use another --out$"):
+        run_campaign(out, 1, progress=False)
+
+
 def test_progress_in_a_log_is_one_line_per_twentieth():
     """Not a terminal (a batch job's log): a line every 5 % of the rows and at the end, each
     with the rows done, the time so far and an estimate of the time left; nothing else."""
