@@ -35,10 +35,12 @@ from .cli import add_cluster_options, add_study_options, positive
 from .parallel import (
     ClusterError,
     EnvironmentMismatch,
+    SystemRef,
     check_environment,
     dask_client,
     environment,
     run_one,
+    share_system,
     system_archive,
 )
 from .simulation import Branches
@@ -113,8 +115,8 @@ OWNED = {"wind.mean_speed": "drawn in --wind-min..--wind-max", "wind.seed": "dra
          "aircraft.rudder_stuck_angle": "the fault it injects"}  # what every row sets itself
 
 
-def pair_task(archive: bytes, run: int, choice: dict, stop_time: float, fault_after: float,
-              no_aftc_too: bool, overrides: tuple[str, ...] = (),
+def pair_task(archive: bytes | SystemRef, run: int, choice: dict, stop_time: float,
+              fault_after: float, no_aftc_too: bool, overrides: tuple[str, ...] = (),
               expected: dict[str, str] | None = None) -> dict:
     """Worker task: the no-fault run, then the fault run(s) of one campaign row (on a worker
     whose environment is ``expected``, or it raises and the row is a 'task failed' row)."""
@@ -356,7 +358,7 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
             if todo:
                 from dask.distributed import as_completed
 
-                shared = client.scatter(archive, broadcast=True)
+                shared = share_system(client, archive)  # on every worker, late ones too
                 choices = {i: draw(seed, i, wind_min, wind_max, fault_value_max) for i in todo}
                 futures = {client.submit(pair_task, shared, i, choices[i], stop_time,
                                          fault_after, no_aftc_too, overrides, environment(),

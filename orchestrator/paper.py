@@ -24,7 +24,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .cli import add_cluster_options, add_study_options
-from .parallel import TRAJECTORY, dask_client, environment, run_one, system_archive
+from .parallel import (
+    TRAJECTORY,
+    dask_client,
+    environment,
+    run_one,
+    share_system,
+    system_archive,
+)
 from .simulation import Branches
 from .ssp import content_digest
 from .summary import Columns, distance_to_reference
@@ -190,7 +197,7 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
         if keep_runs and (scheduler or scheduler_file):
             log(f"note: --keep-runs: the workers write each run's files into "
                 f"{out.resolve() / 'runs'}, which must be a folder they all see")
-        shared = client.scatter(archive, broadcast=True)
+        shared = share_system(client, archive)  # on every worker, late ones too
 
         def submit(name: str, changes: tuple[str, ...], branches: Branches | None = None,
                    **kw: object) -> Future:

@@ -4,14 +4,16 @@ One code path for both: local runs start a ``dask.distributed.LocalCluster`` of 
 (one thread each: the FMUs are not thread-safe), remote runs connect to a scheduler, given by its
 address or by the scheduler file it wrote (``dask scheduler --scheduler-file``, dask-mpi: what a
 batch job knows before it knows the address). The system structure travels to the workers as
-bytes, scattered once; each worker writes it to a local file, so workers need awes-cosim
-installed but no shared file system.
+bytes in a worker plugin (:func:`share_system`), which the scheduler sets up on every worker,
+also on those that join or restart later; each worker writes it to a local file, so workers
+need awes-cosim installed but no shared file system.
 """
 
 from __future__ import annotations
 
 import atexit
 import contextlib
+import dataclasses
 import functools
 import hashlib
 import json
@@ -36,6 +38,7 @@ if TYPE_CHECKING:
     from .simulation import Branches, RunResult
 
 _MATERIALIZED: dict[str, str] = {}
+_SHARED: dict[int, list[str]] = {}  # id(client) -> the worker plugins share_system registered
 WORKER_TIMEOUT = 120.0  # s a scheduler without workers is given before the study gives up
 CONNECT_TIMEOUT = 10.0  # s given to reach a --scheduler before the study gives up
 FILE_TIMEOUT = 120.0  # s a --scheduler-file is waited for (a scheduler starting in the same job)
@@ -180,6 +183,7 @@ def dask_client(workers: int = 2, scheduler: str | None = None,
                       "(dask worker --nthreads 1) is faster", file=sys.stderr)
             yield client
         finally:
+            _unshare(client)
             client.close()
         return
     # The workers are started ignoring SIGINT (an ignored signal stays ignored in a child): a
@@ -200,8 +204,17 @@ def dask_client(workers: int = 2, scheduler: str | None = None,
     try:
         yield client
     finally:
+        _unshare(client)
         client.close()
         cluster.close()
+
+
+def _unshare(client: Client) -> None:
+    """Remove the worker plugins :func:`share_system` registered through ``client``: a remote
+    scheduler would keep each archive and set it up on every worker that joins later."""
+    for name in _SHARED.pop(id(client), []):
+        with contextlib.suppress(Exception):  # a scheduler already gone
+            client.unregister_worker_plugin(name)
 
 
 def system_archive(structure: str | None = None, replace: list[str] | tuple[str, ...] = (),
@@ -232,10 +245,42 @@ def _remove_materialized() -> None:
         shutil.rmtree(Path(path).parent, ignore_errors=True)
 
 
-def materialize(archive: bytes) -> str:
-    """Write an .ssp archive received as bytes to this process's scratch folder (once; removed
-    when the process exits)."""
-    key = hashlib.sha256(archive).hexdigest()[:16]
+@dataclasses.dataclass(frozen=True)
+class SystemRef:
+    """A study's system archive by its key, as tasks receive it: the archive itself reaches
+    each worker once, through :func:`share_system`."""
+
+    key: str
+
+
+def archive_key(archive: bytes) -> str:
+    """The key an archive is materialized under: a digest of its bytes."""
+    return hashlib.sha256(archive).hexdigest()[:16]
+
+
+def share_system(client: Client, archive: bytes) -> SystemRef:
+    """Give every worker of ``client``'s cluster the archive, also workers that join or restart
+    later (a worker plugin, orchestrator.system_plugin); :func:`dask_client` removes it from
+    the scheduler when the study ends."""
+    from .system_plugin import SystemPlugin
+
+    plugin = SystemPlugin(archive)
+    client.register_plugin(plugin, name=plugin.name)
+    _SHARED.setdefault(id(client), []).append(plugin.name)
+    return plugin.ref
+
+
+def materialize(archive: bytes | SystemRef) -> str:
+    """The path of an .ssp archive in this process's scratch folder: written from the bytes
+    (once; removed when the process exits), or for a :class:`SystemRef` the one this worker's
+    plugin wrote."""
+    if isinstance(archive, SystemRef):
+        path = _MATERIALIZED.get(archive.key)
+        if path is None or not os.path.exists(path):
+            raise RuntimeError(f"system {archive.key} is not on this worker (its plugin did "
+                               "not run here)")
+        return path
+    key = archive_key(archive)
     path = _MATERIALIZED.get(key)
     if path is None or not os.path.exists(path):
         folder = Path(mkdtemp("awes_system_"))
@@ -265,7 +310,7 @@ def check_environment(expected: dict[str, str] | None) -> None:
     raise EnvironmentMismatch(environment_mismatch(expected, {where: environment()}))
 
 
-def run_one(archive: bytes, options: dict, columns: tuple[str, ...] = TRAJECTORY,
+def run_one(archive: bytes | SystemRef, options: dict, columns: tuple[str, ...] = TRAJECTORY,
             expected: dict[str, str] | None = None, branches: Branches | None = None) -> dict:
     """Worker task: one simulate() run; returns its summary and the requested columns.
 

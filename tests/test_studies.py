@@ -750,6 +750,41 @@ def test_a_scheduler_file_is_waited_for_and_read(tmp_path, monkeypatch, capsys):
             pass
 
 
+def _system_on_this_worker(ref) -> tuple[int, bool]:
+    from orchestrator.parallel import materialize
+
+    return os.getpid(), Path(materialize(ref)).stat().st_size > 0
+
+
+def test_the_system_reaches_workers_that_restart(built):
+    """share_system gives every worker the archive through a worker plugin: a worker that
+    restarts (a crash its nanny restarts, a pre-empted job's replacement) has it again, where a
+    scattered copy would be gone with the worker and every later task cancelled; the plugin
+    leaves the scheduler with the study's client."""
+    import logging
+
+    from dask.distributed import Client, LocalCluster
+
+    from orchestrator import parallel
+
+    archive = b"an archive, as bytes" * 1000
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                      dashboard_address=":0", silence_logs=logging.ERROR) as cluster:
+        with Client(cluster) as client:
+            ref = parallel.share_system(client, archive)
+            first = client.submit(_system_on_this_worker, ref, pure=False).result()
+            client.restart()  # a new worker process
+            second = client.submit(_system_on_this_worker, ref, pure=False).result()
+            assert first[1] and second[1] and first[0] != second[0]
+            def plugins() -> list[str]:
+                return client.run_on_scheduler(
+                    lambda dask_scheduler: list(dask_scheduler.worker_plugins))
+
+            assert f"awes-cosim-system-{ref.key}" in plugins()
+            parallel._unshare(client)
+            assert not [n for n in plugins() if n.startswith("awes-cosim")]
+
+
 def test_a_scheduler_without_workers_fails_in_one_line(monkeypatch, capsys):
     """No worker connects within the timeout: ClusterError naming the scheduler and how to start
     a worker, instead of waiting for ever; the CLI turns it into one line and exit code 1."""
