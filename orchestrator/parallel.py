@@ -270,10 +270,10 @@ def share_system(client: Client, archive: bytes) -> SystemRef:
     return plugin.ref
 
 
-def materialize(archive: bytes | SystemRef) -> str:
-    """The path of an .ssp archive in this process's scratch folder: written from the bytes
-    (once; removed when the process exits), or for a :class:`SystemRef` the one this worker's
-    plugin wrote."""
+def materialize(archive: bytes | SystemRef, under: str | None = None) -> str:
+    """The path of an .ssp archive in this process's scratch folder (or ``under``): written
+    from the bytes (once; removed when the process exits, and with the Dask worker's folder when
+    the worker is killed), or for a :class:`SystemRef` the one this worker's plugin wrote."""
     if isinstance(archive, SystemRef):
         path = _MATERIALIZED.get(archive.key)
         if path is None or not os.path.exists(path):
@@ -283,7 +283,7 @@ def materialize(archive: bytes | SystemRef) -> str:
     key = archive_key(archive)
     path = _MATERIALIZED.get(key)
     if path is None or not os.path.exists(path):
-        folder = Path(mkdtemp("awes_system_"))
+        folder = Path(mkdtemp("awes_system_", under))
         path = str(folder / f"system_{key}.ssp")
         tmp = path + ".tmp"
         Path(tmp).write_bytes(archive)

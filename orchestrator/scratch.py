@@ -21,6 +21,7 @@ def scratch_dir() -> str:
         return tempfile.gettempdir()
 
 
-def mkdtemp(prefix: str) -> str:
-    """A new temporary folder under :func:`scratch_dir`."""
-    return tempfile.mkdtemp(prefix=prefix, dir=scratch_dir())
+def mkdtemp(prefix: str, under: str | None = None) -> str:
+    """A new temporary folder under ``under``, else under :func:`scratch_dir` (a worker
+    plugin's setup, which runs outside any task, passes its worker's local directory)."""
+    return tempfile.mkdtemp(prefix=prefix, dir=under or scratch_dir())

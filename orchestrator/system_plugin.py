@@ -8,9 +8,14 @@ restart later. Its own module, so that importing the studies does not import dis
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from .parallel import SystemRef, archive_key, materialize
+
+if TYPE_CHECKING:
+    from distributed import Worker
 
 
 class SystemPlugin(WorkerPlugin):
@@ -22,6 +27,7 @@ class SystemPlugin(WorkerPlugin):
         self.ref = SystemRef(archive_key(archive))
         self.name = f"awes-cosim-system-{self.ref.key}"
 
-    def setup(self, worker: object = None) -> None:
-        """Materialize the archive in this worker process."""
-        materialize(self.archive)
+    def setup(self, worker: Worker) -> None:
+        """Materialize the archive in this worker process, in the worker's own directory (Dask
+        removes it with the worker, also a killed one: orchestrator/scratch.py)."""
+        materialize(self.archive, worker.local_directory)

@@ -494,12 +494,13 @@ def test_a_signal_stops_a_run_between_steps_with_its_results(built, tmp_path, si
 def test_a_stopped_campaign_keeps_its_rows_and_leaves_no_files(built, tmp_path):
     """SIGTERM to a campaign while its Dask workers run tasks (they are killed, so no exit
     handler runs in them): exit 143, the finished rows kept, and no system copy or extracted FMU
-    left in the temporary folder (they live in the workers' Dask directories)."""
+    left in the temporary folder (they live in the workers' Dask directories). 50 s runs, so
+    that one loop period from any fault after 20 s ends within them (else the row says so)."""
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     out = tmp_path / "c"
     proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "campaign", "--runs", "8",
-                             "--stop-time", "40", "--fault-after", "20", "--out", str(out)],
+                             "--stop-time", "50", "--fault-after", "20", "--out", str(out)],
                             stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
                             env={**os.environ, "TMPDIR": str(tmp)})
     table = out / "campaign.csv"
