@@ -338,7 +338,8 @@ def check_options(structure: ssp.SystemStructure, options: list[RunOptions]) -> 
     for opt in options:
         params = assemble_parameters(structure, variables, opt)
         mopt = master_options(opt, structure, described)
-        events = sorted(_fault_events(opt, mopt.stop_time), key=lambda e: e.time)
+        events = sorted(_fault_events(opt, mopt.stop_time, bool(_param(
+            params, "aircraft", "rudder_stuck", described, False))), key=lambda e: e.time)
         fault = scheduled_fault(events, params, described, mopt.start_time)
         _check_run(mopt, fault, params, described, _step_origin(opt, structure.source, mopt),
                    events)
@@ -521,7 +522,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         origins: dict[tuple[str, str], str] = {}
         master, params = system.load(opt, origins)
         mopt = master.options
-        events += _fault_events(opt, mopt.stop_time)
+        events += _fault_events(opt, mopt.stop_time, bool(_param(
+            params, "aircraft", "rudder_stuck", slaves, False)))
         if opt.scenario_file:
             events += scen.load(opt.scenario_file)
         runner = scen.ScenarioRunner(events, master, structure.units)
@@ -833,8 +835,9 @@ class _Run:
         wall0 = time.perf_counter()
         master = self.master
         try:  # what would fail before the first step of the run from the start
-            runner = scen.ScenarioRunner(_fault_events(opt, self.mopt.stop_time), master,
-                                         master.structure.units)
+            runner = scen.ScenarioRunner(_fault_events(opt, self.mopt.stop_time, bool(_param(
+                self.params, "aircraft", "rudder_stuck", self.slaves, False))), master,
+                master.structure.units)
             fault = scheduled_fault(runner.events, self.params, self.slaves,
                                     self.mopt.start_time, origins)
             _check_run(self.mopt, fault, self.params, self.slaves, "", runner.events)
@@ -901,10 +904,21 @@ def scheduled_fault(events: list[scen.Event], params: dict, slaves: Components,
             "value_origin": angles[-1].origin if angles else origin("rudder_stuck_angle")}
 
 
-def _fault_events(opt: RunOptions, stop_time: float) -> list[scen.Event]:
+def _fault_events(opt: RunOptions, stop_time: float,
+                  stuck_from_start: bool = False) -> list[scen.Event]:
     """The events of ``--fault``: the rudder sticking at ``fault_time`` (none for 'none', or
-    when neither its time nor its angle is given and the run ends before the default time)."""
+    when neither its time nor its angle is given and the run ends before the default time).
+    None either with the rudder stuck from the start (aircraft.rudder_stuck set true), whose
+    angle the default fault would set again at 35 s; a --fault-time or --fault-value given
+    with it is refused."""
     if opt.fault != "rudder-stuck":
+        return []
+    if stuck_from_start:
+        given = ([f"--fault-time {opt.fault_time:g}"] if opt.fault_time is not None else []) + (
+            [f"--fault-value {opt.fault_value_deg:g}"] if opt.fault_value_deg is not None else [])
+        if given:
+            raise UsageError(f"{' '.join(given)}: the rudder is stuck from the start "
+                             "(aircraft.rudder_stuck is true); drop it, or give --fault none")
         return []
     angle = 0.0 if opt.fault_value_deg is None else opt.fault_value_deg
     angle_origin = "the default --fault-value 0" if opt.fault_value_deg is None else None

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import re
 import signal
@@ -575,15 +576,28 @@ def test_a_failing_scenario_set_ends_the_run_as_a_failed_call(built, tmp_path, m
 
 @pytest.mark.parametrize("fault", ["none", "rudder-stuck"])
 def test_a_rudder_stuck_from_the_start_is_the_runs_fault(built, tmp_path, fault):
-    """--set aircraft.rudder_stuck=true (the input's value from the start), with --fault none or
-    beside the default fault at 0.3 s: the summary's fault is at the start time, at the stuck
-    angle's start value, and names the option."""
-    r = simulate(stop_time=0.5, fault=fault, fault_time=0.3 if fault != "none" else None,
-                 overrides=["aircraft.rudder_stuck=true"], plots=False, progress=False,
-                 out_dir=str(tmp_path / "r"))
-    assert r.summary["fault"]["time_s"] == 0.0 and r.summary["fault"]["value"] == 0.0
+    """--set aircraft.rudder_stuck=true (the input's value from the start) at -2 deg, with
+    --fault none or the default --fault: the summary's fault is at the start time, at the stuck
+    angle, and names the option; the default fault does not set the angle to 0 deg at 35 s (the
+    rudder holds -2 deg to the end of a 36 s run); a --fault-time or --fault-value given with it
+    is refused in one line."""
+    from orchestrator.simulation import UsageError
+
+    sets = ["aircraft.rudder_stuck=true", "aircraft.rudder_stuck_angle=-2deg"]
+    r = simulate(stop_time=36.0, fault=fault, overrides=sets, plots=False, progress=False,
+                 stop_on_ground=False, out_dir=str(tmp_path / "r"))  # it crashes at 13.7 s
+    assert r.results["time"][-1] == 36.0
+    assert r.summary["fault"]["time_s"] == 0.0 and r.summary["fault"]["value"] == -2.0
     assert r.summary["fault"]["origin"] == "--set aircraft.rudder_stuck=true"
-    assert r.summary["options"]["overrides"] == ["aircraft.rudder_stuck=true"]
+    assert r.summary["options"]["overrides"] == sets and r.summary["scenario"] == []
+    assert r.results["aircraft.rudder"][-1] == pytest.approx(math.radians(-2.0), rel=1e-12)
+    if fault != "none":
+        for kw, given in (({"fault_time": 0.3}, "--fault-time 0.3"),
+                          ({"fault_value_deg": 1.0}, "--fault-value 1")):
+            with pytest.raises(UsageError, match=rf"^{given}: the rudder is stuck from the "
+                                                 r"start \(aircraft.rudder_stuck is true\)"):
+                simulate(stop_time=1.0, fault=fault, overrides=sets, progress=False,
+                         keep_files=False, **kw)
 
 
 def test_the_report_says_what_the_run_did(tmp_path):
