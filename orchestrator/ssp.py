@@ -836,6 +836,11 @@ def out_of_range(v: ScalarVariable | None, value: object) -> str:
         return "" if value in choices(v) else f"'{value}' is not one of {', '.join(choices(v))}"
     if v is None or v.type not in ("Real", "Integer") or isinstance(value, bool | str):
         return ""
+    if v.type == "Integer" and not -2**31 <= int(value) < 2**31:  # fmi2Integer is 32 bits
+        return (f"{int(value)} is outside the range of {v.name}, a 32-bit Integer "
+                f"({-2**31} to {2**31 - 1})")
+    if not math.isfinite(float(value)):
+        return f"{value} is not a finite value for {v.name}"
     unit = f" {unit_of(v)}" if unit_of(v) and unit_of(v) != "1" else ""
     low, high = bound_of(v, "min"), bound_of(v, "max")
     if above_zero(v) and not float(value) > 0.0:

@@ -89,6 +89,13 @@ def test_help_lists_the_commands_and_run_options():
      "controller.period = 0.01 s"),
     (["--stop-time", "inf"], "--stop-time inf: must be a finite time after the start time"),
     (["--seed", "-1"], "--seed -1: -1 is below the minimum of seed, 0"),
+    (["--seed", "99999999999999"], "--seed 99999999999999: 99999999999999 is outside the range "
+     "of seed, a 32-bit Integer (-2147483648 to 2147483647)"),  # was run with another seed
+    (["--set", "wind.seed=2147483648"], "--set wind.seed=2147483648: 2147483648 is outside the "
+     "range of seed, a 32-bit Integer"),
+    (["--wind", "inf"], "--wind inf: inf is not a finite value for mean_speed"),
+    (["--set", "wind.mean_speed=1e400"], "--set wind.mean_speed=1e400: inf is not a finite "
+     "value for mean_speed"),
     (["build/fmus/winch.fmu"], "winch.fmu: an FMU, not a system structure (.ssp or .ssd)"),
     (["--reference", "nowhere"], "--reference nowhere: not a run folder with results.csv and "
      "summary.json"),
