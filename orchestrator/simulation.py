@@ -518,6 +518,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
     stop = _DeferredStop()
     results: list[RunResult] = []
     trunk = None
+    streaming = False
     try:
         origins: dict[tuple[str, str], str] = {}
         master, params = system.load(opt, origins)
@@ -551,6 +552,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         obs += observers or []
         for o in obs:
             o.start(master.columns, mopt.start_time, mopt.stop_time)
+        streaming = True  # results.csv is this run's from here on
         alt = master.columns.index("aircraft.altitude") if (
             opt.stop_on_ground and "aircraft.altitude" in master.columns) else None
         if branches is not None and all(s.md.coSimulation.canGetAndSetFMUstate
@@ -580,7 +582,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
     except Exception as err:
         bad_input = isinstance(err, UsageError | scen.ScenarioError | ssp.SystemStructureError)
         if opt.keep_files and not bad_input:  # bad input ran nothing: leave the folder alone
-            _write_failure(out_dir, str(err), sim_time, time.perf_counter() - wall0)
+            _write_failure(out_dir, str(err), sim_time, time.perf_counter() - wall0,
+                           results_written=streaming)
         raise
     finally:
         stop.closing = True  # a signal now is only recorded: every FMU gets closed
@@ -870,9 +873,16 @@ def _bare_result(opt: RunOptions, params: dict, status: str, error: str | None) 
                      params, options=opt)
 
 
-def _write_failure(out_dir: Path, error: str, sim_time: float, wall: float) -> None:
-    """summary.json of a run that failed (results.csv holds what was computed)."""
+def _write_failure(out_dir: Path, error: str, sim_time: float, wall: float,
+                   results_written: bool) -> None:
+    """summary.json of a run that failed (results.csv holds what was computed); an earlier
+    run's results.csv (when this one failed before it wrote its own) and plots in the folder
+    are removed, as they are not this run's."""
+    from .plots import RUN_PLOTS
+
     out_dir.mkdir(parents=True, exist_ok=True)
+    for name in RUN_PLOTS + (() if results_written else ("results.csv",)):
+        (out_dir / name).unlink(missing_ok=True)
     (out_dir / "summary.json").write_text(json.dumps(
         {"status": "failed", "error": error, "sim_time_s": sim_time, "wall_time_s": wall},
         indent=2) + "\n")

@@ -546,6 +546,22 @@ def test_scenario_file_events_and_command_line_fault(built, tmp_path):
     assert r.summary["false_alarm"] is False
 
 
+def test_a_run_that_fails_before_its_first_step_leaves_no_older_results(built, tmp_path):
+    """A run that fails in initialization (an FMU refuses a value) into a folder that holds an
+    earlier run's results.csv and plots: the folder then holds its failed summary.json only, not
+    results and plots that read as this run's."""
+    from orchestrator.master import SimulationError
+
+    out = tmp_path / "r"
+    simulate(fault="none", stop_time=15.0, progress=False, out_dir=str(out))
+    assert (out / "results.csv").exists() and (out / "altitude.png").exists()
+    with pytest.raises(SimulationError, match=r"aero_data = 'nofile\.json': no such file"):
+        simulate(fault="none", stop_time=15.0, progress=False, out_dir=str(out),
+                 overrides=["aircraft.aero_data=nofile.json"])
+    assert sorted(p.name for p in out.iterdir()) == ["summary.json"]
+    assert json.loads((out / "summary.json").read_text())["status"] == "failed"
+
+
 def test_a_failing_scenario_set_ends_the_run_as_a_failed_call(built, tmp_path, monkeypatch):
     """An fmi2SetReal of a scenario event that returns fmi2Error: the run is 'failed' with one
     line naming the component, the call and the time, its results up to then are written, and
