@@ -74,11 +74,12 @@ def summarize(res: np.ndarray, *, radius: float, h_min: float, force_ref: float,
     out["radius_setpoint_m"] = radius
     out["h_min_m"] = h_min
     out["force_setpoint_N"] = force_ref
+    # from the end of the first loop to the end of the run, whether or not a fault came first
+    out["min_altitude_after_first_loop_m"] = float(alt[i1:].min()) if i1 is not None else None
     if i1 is None or end - i1 < 2:
         out.update(loops_completed=0, loop_window_s=None, loop_period_s=None, mean_radius_m=None,
-                   radius_rms_error_m=None, min_altitude_after_first_loop_m=None,
-                   mean_ground_tether_force_N=None, mean_reel_out_speed_mps=None,
-                   mean_mechanical_power_W=None)
+                   radius_rms_error_m=None, mean_ground_tether_force_N=None,
+                   mean_reel_out_speed_mps=None, mean_mechanical_power_W=None)
     else:
         w = slice(i1, end)
         turned = abs(ph[end - 1] - ph[i1])
@@ -91,7 +92,6 @@ def summarize(res: np.ndarray, *, radius: float, h_min: float, force_ref: float,
                                 if turned > 0 else None)
         out["mean_radius_m"] = float(d.mean())
         out["radius_rms_error_m"] = float(np.sqrt(np.mean((d - radius) ** 2)))
-        out["min_altitude_after_first_loop_m"] = float(alt[i1:].min())
         out["mean_ground_tether_force_N"] = float(force.mean())
         out["mean_reel_out_speed_mps"] = float(speed.mean())
         out["mean_mechanical_power_W"] = float(np.mean(force * speed))

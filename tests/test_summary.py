@@ -131,6 +131,16 @@ def test_loop_radius_power_and_detection_figures_of_known_loops():
     assert s["min_altitude_after_fault_m"] == pytest.approx(70.0, abs=1e-9)  # at 45 s and 55 s
 
 
+def test_a_fault_in_the_first_loop_keeps_the_altitude_after_it():
+    """A fault at 5 s, before the first loop ends (10 s): no loop figures (their window runs
+    from the end of the first loop to the fault), but the lowest altitude from the end of the
+    first loop to the end of the run is there, 70 m (the dip at 3 s is before it)."""
+    s = summarize(_looping_run(), radius=70.0, h_min=50.0, force_ref=700.0,
+                  fault={"time_s": 5.0})
+    assert s["loops_completed"] == 0 and s["loop_window_s"] is None
+    assert s["min_altitude_after_first_loop_m"] == pytest.approx(70.0, abs=1e-9)
+
+
 def test_the_fault_sample_itself_counts_for_detection_and_altitude():
     """The lowest altitude after the fault includes the fault sample (altitude 50 + |t - 40| m:
     50 m there, 50.01 m one sample on); a flag rising on the fault sample, with no fault_time
