@@ -80,10 +80,18 @@ def load(path: str | Path) -> list[Event]:
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as err:
         kind = "JSON" if path.suffix.lower() == ".json" else "TOML"
         raise ScenarioError(f"{path}: not valid {kind}: {err}") from None
+    expected = '[[event]] tables (TOML) or {"events": [...]} (JSON)'
+    keys = set(data) if isinstance(data, dict) else set()
+    if len(keys & {"event", "events"}) > 1:
+        raise ScenarioError(f"{path}: both 'event' and 'events': give the events once, as "
+                            f"{expected}")
+    unknown = sorted(keys - {"event", "events"})
+    if unknown:
+        raise ScenarioError(f"{path}: unknown key(s) {', '.join(unknown)} beside the events "
+                            f"({expected})")
     raw = data.get("event", data.get("events")) if isinstance(data, dict) else None
     if not isinstance(raw, list):
-        raise ScenarioError(f"{path}: expected [[event]] tables (TOML) or "
-                            '{"events": [...]} (JSON)')
+        raise ScenarioError(f"{path}: expected {expected}")
     events = []
     for i, e in enumerate(raw, start=1):
         where = f"{path}: event {i}"
@@ -93,16 +101,21 @@ def load(path: str | Path) -> list[Event]:
         if unknown:
             raise ScenarioError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
         try:
+            if isinstance(e["time"], bool | str):  # true would be 1 s, "1.5" a number
+                raise TypeError
             t = float(e["time"])
             comp, _, var = str(e["variable"]).partition(".")
         except (KeyError, TypeError, ValueError):
-            raise ScenarioError(f"{where}: needs 'time' (s) and 'variable' "
+            raise ScenarioError(f"{where}: needs 'time' (a number of s) and 'variable' "
                                 "('component.variable')") from None
         action = e.get("action", "set")
         if action not in ACTIONS:
             raise ScenarioError(f"{where}: action '{action}' is not one of {', '.join(ACTIONS)}")
         if action != "release" and "value" not in e:
             raise ScenarioError(f"{where}: '{action}' needs a 'value'")
+        if action == "release" and ("value" in e or "unit" in e):
+            raise ScenarioError(f"{where}: 'release' takes no value (it gives the input back to "
+                                "its connection)")
         if not var:
             raise ScenarioError(f"{where}: variable '{e['variable']}' must be "
                                 "'component.variable'")

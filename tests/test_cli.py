@@ -306,6 +306,32 @@ def test_a_scenario_that_is_not_a_table_of_events_is_named(built, tmp_path):
         '{"events": [...]} (JSON)')
 
 
+@pytest.mark.parametrize("name, text, message", [
+    ("s.toml", '[[event]]\ntime = 1.0\nvariable = "wind.mean_speed"\nvalue = 9.0\n\n'
+     '[[events]]\ntime = 2.0\nvariable = "wind.mean_speed"\nvalue = 8.0\n',
+     "both 'event' and 'events': give the events once"),
+    ("s.json", '{"events": [{"time": 1, "variable": "wind.mean_speed", "value": 9}], "extra": 1}',
+     "unknown key(s) extra beside the events"),
+    ("s.toml", '[[event]]\ntime = 1.0\nvariable = "aircraft.wind_x"\naction = "release"\n'
+     "value = 3.0\n", "event 1: 'release' takes no value"),
+    ("s.toml", '[[event]]\ntime = true\nvariable = "wind.mean_speed"\nvalue = 9.0\n',
+     "event 1: needs 'time' (a number of s)"),
+    ("s.json", '{"events": [{"time": "1.5", "variable": "wind.mean_speed", "value": 9}]}',
+     "event 1: needs 'time' (a number of s)"),
+])
+def test_scenario_input_that_would_be_ignored_is_refused(tmp_path, name, text, message):
+    """What a scenario file says but a run would not do is refused, naming it: events given
+    twice over, keys beside the events, a value on 'release', a time that is not a number
+    (true was taken as 1 s)."""
+    from orchestrator import scenario
+
+    path = tmp_path / name
+    path.write_text(text)
+    with pytest.raises(scenario.ScenarioError) as err:
+        scenario.load(path)
+    assert str(err.value).startswith(f"{path}: ") and message in str(err.value), str(err.value)
+
+
 def test_a_fault_event_off_the_step_grid_acts_and_is_timed_at_a_communication_point(
         built, tmp_path):
     """A scenario's rudder fault at 1.005 s acts at the communication point 1.00 s: the
