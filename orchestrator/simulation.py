@@ -45,7 +45,10 @@ if TYPE_CHECKING:
 
 DEFAULT_VARIANT = "SystemStructure"
 DEFAULT_FAULT_TIME = 35.0  # s, the paper's: the bottom of a loop
-MAX_STEPS = 1e7  # communication steps a run may have: results.csv takes 1.3 kB a step (13 GB)
+# communication steps a run may have: the run keeps every point in memory, about 3 kB a step
+# with this system's 119 columns at the end of a run (tracemalloc, the run-pipeline review), so
+# 2e6 steps (5.5 h of flight at 10 ms) take about 6 GB, and results.csv 1.3 kB a step
+MAX_STEPS = 2e6
 
 
 class UsageError(ValueError):
@@ -410,7 +413,8 @@ def master_options(opt: RunOptions, structure: ssp.SystemStructure,
     if steps > MAX_STEPS:
         raise UsageError(f"{_step_origin(opt, file, mopt)}: {steps:.3g} communication steps for "
                          f"{mopt.stop_time - mopt.start_time:g} s, more than {MAX_STEPS:.0e} "
-                         "(results.csv has a row for each)")
+                         "(the run keeps each in memory, about 3 kB, and writes it to "
+                         "results.csv)")
     fixed = [n for n, s in slaves.items()
              if not s.md.coSimulation.canHandleVariableCommunicationStepSize]
     if fixed and not mopt.uniform:  # FMI 2.0: such an FMU is stepped with one step size

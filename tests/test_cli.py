@@ -71,7 +71,7 @@ def test_help_lists_the_commands_and_run_options():
      "--set wind.mean_speed=10: --wind 12.0 sets wind.mean_speed too; give one of them"),
     (["--set", "winch.tau=1", "--set", "winch.tau=2"],
      "--set winch.tau=2: --set winch.tau=1 sets winch.tau too; give one of them"),
-    (["--step", "1e-9"], "--step 1e-09: 1e+08 communication steps for 0.1 s, more than 1e+07"),
+    (["--step", "1e-9"], "--step 1e-09: 1e+08 communication steps for 0.1 s, more than 2e+06"),
     (["build/ssp/SystemStructure.ssp", "--variant", "no_aftc"],
      "--variant no_aftc: a structure file is given too (build/ssp/SystemStructure.ssp)"),
     (["build/ssp/no_aftc.ssp", "--variant", "SystemStructure"],
