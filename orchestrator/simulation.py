@@ -341,7 +341,7 @@ def check_options(structure: ssp.SystemStructure, options: list[RunOptions]) -> 
     for opt in options:
         params = assemble_parameters(structure, variables, opt)
         mopt = master_options(opt, structure, described)
-        events = sorted(_fault_events(opt, mopt.stop_time, bool(_param(
+        events = sorted(_fault_events(opt, mopt, bool(_param(
             params, "aircraft", "rudder_stuck", described, False))), key=lambda e: e.time)
         fault = scheduled_fault(events, params, described, mopt.start_time)
         _check_run(mopt, fault, params, described, _step_origin(opt, structure.source, mopt),
@@ -527,7 +527,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         origins: dict[tuple[str, str], str] = {}
         master, params = system.load(opt, origins)
         mopt = master.options
-        events += _fault_events(opt, mopt.stop_time, bool(_param(
+        events += _fault_events(opt, mopt, bool(_param(
             params, "aircraft", "rudder_stuck", slaves, False)))
         if opt.scenario_file:
             events += scen.load(opt.scenario_file)
@@ -810,9 +810,7 @@ class _Run:
             "step_s": self.mopt.step,
             "order": self.master.order,
             "ended_by": self.master.ended_by,
-            "ground_contact_time_s": (float(res["time"][-1]) if len(res) and
-                                      "aircraft.altitude" in res.dtype.names and
-                                      res["aircraft.altitude"][-1] < 0.0 else None),
+            "ground_contact_time_s": _ground_contact(res),
             "scenario": [{"time_s": t, "variable": e.target, "action": e.action,
                           "value": e.value} for t, e in runner.applied],
             "options": {k: v for k, v in asdict(opt).items() if v not in (None, [], ())},
@@ -842,7 +840,7 @@ class _Run:
         wall0 = time.perf_counter()
         master = self.master
         try:  # what would fail before the first step of the run from the start
-            runner = scen.ScenarioRunner(_fault_events(opt, self.mopt.stop_time, bool(_param(
+            runner = scen.ScenarioRunner(_fault_events(opt, self.mopt, bool(_param(
                 self.params, "aircraft", "rudder_stuck", self.slaves, False))), master,
                 master.structure.units)
             fault = scheduled_fault(runner.events, self.params, self.slaves,
@@ -875,6 +873,15 @@ def _bare_result(opt: RunOptions, params: dict, status: str, error: str | None) 
     return RunResult(np.empty(0, dtype=[("time", "f8")]),
                      {"status": status, "error": error and " ".join(error.split())}, None,
                      params, options=opt)
+
+
+def _ground_contact(res: np.ndarray) -> float | None:
+    """When the aircraft first reached the ground (the run's end, unless stop_on_ground is
+    off and it flew on below), or None."""
+    if not len(res) or "aircraft.altitude" not in res.dtype.names:
+        return None
+    below = np.flatnonzero(res["aircraft.altitude"] < 0.0)
+    return float(res["time"][below[0]]) if len(below) else None
 
 
 def _write_failure(out_dir: Path, error: str, sim_time: float, wall: float,
@@ -918,10 +925,11 @@ def scheduled_fault(events: list[scen.Event], params: dict, slaves: Components,
             "value_origin": angles[-1].origin if angles else origin("rudder_stuck_angle")}
 
 
-def _fault_events(opt: RunOptions, stop_time: float,
+def _fault_events(opt: RunOptions, mopt: MasterOptions,
                   stuck_from_start: bool = False) -> list[scen.Event]:
     """The events of ``--fault``: the rudder sticking at ``fault_time`` (none for 'none', or
-    when neither its time nor its angle is given and the run ends before the default time).
+    when neither its time nor its angle is given and the run does not span the default time:
+    it ends before it, or a structure's run starts after it).
     None either with the rudder stuck from the start (aircraft.rudder_stuck set true), whose
     angle the default fault would set again at 35 s; a --fault-time or --fault-value given
     with it is refused."""
@@ -937,7 +945,8 @@ def _fault_events(opt: RunOptions, stop_time: float,
     angle = 0.0 if opt.fault_value_deg is None else opt.fault_value_deg
     angle_origin = "the default --fault-value 0" if opt.fault_value_deg is None else None
     if opt.fault_time is None:
-        if opt.fault_value_deg is None and not DEFAULT_FAULT_TIME < stop_time:
+        if opt.fault_value_deg is None and not (
+                mopt.start_time <= DEFAULT_FAULT_TIME < mopt.stop_time):
             return []
         return scen.rudder_fault(DEFAULT_FAULT_TIME, angle,
                                  f"the default --fault-time {DEFAULT_FAULT_TIME:g}", angle_origin)

@@ -628,14 +628,17 @@ def test_a_rudder_stuck_from_the_start_is_the_runs_fault(built, tmp_path, fault)
     """--set aircraft.rudder_stuck=true (the input's value from the start) at -2 deg, with
     --fault none or the default --fault: the summary's fault is at the start time, at the stuck
     angle, and names the option; the default fault does not set the angle to 0 deg at 35 s (the
-    rudder holds -2 deg to the end of a 36 s run); a --fault-time or --fault-value given with it
-    is refused in one line."""
+    rudder holds -2 deg to the end of a 36 s run, flown on past its ground contact, which the
+    summary times at the first crossing); a --fault-time or --fault-value given with it is
+    refused in one line."""
     from orchestrator.simulation import UsageError
 
     sets = ["aircraft.rudder_stuck=true", "aircraft.rudder_stuck_angle=-2deg"]
     r = simulate(stop_time=36.0, fault=fault, overrides=sets, plots=False, progress=False,
                  stop_on_ground=False, out_dir=str(tmp_path / "r"))  # it crashes at 13.7 s
     assert r.results["time"][-1] == 36.0
+    first_below = r.results["time"][np.flatnonzero(r.results["aircraft.altitude"] < 0.0)[0]]
+    assert r.summary["ground_contact_time_s"] == first_below < 35.0  # not the run's end
     assert r.summary["fault"]["time_s"] == 0.0 and r.summary["fault"]["value"] == -2.0
     assert r.summary["fault"]["origin"] == "--set aircraft.rudder_stuck=true"
     assert r.summary["options"]["overrides"] == sets and r.summary["scenario"] == []

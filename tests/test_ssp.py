@@ -610,12 +610,20 @@ def test_a_value_bound_to_a_connected_input_is_refused(tmp_path, built):
 
 def test_a_run_of_a_structure_ends_at_its_stop_time(tmp_path, built):
     """A structure's DefaultExperiment stopTime is the run's end when --stop-time is not given;
-    the default fault (35 s, no angle given) falls after it, so the run has none."""
+    the default fault (35 s, no angle given) falls after it, so the run has none; nor has a run
+    that starts after it."""
     from orchestrator.simulation import simulate
 
     path = _mutated(tmp_path, lambda t: t.replace('stopTime="70"', 'stopTime="0.5"'))
     r = simulate(structure=str(path), keep_files=False, plots=False, progress=False)
     assert r.summary["sim_time_s"] == pytest.approx(0.5) and r.results["time"][-1] == 0.5
+    assert r.summary["fault"] is None and r.summary["status"] == "completed"
+    # a structure whose run starts after the default fault time has none either (it was refused:
+    # "the default --fault-time 35: must be at or after the start")
+    later = _mutated(tmp_path / "later", lambda t: t.replace('startTime="0" stopTime="70"',
+                                                             'startTime="40" stopTime="40.5"'))
+    r = simulate(structure=str(later), keep_files=False, plots=False, progress=False)
+    assert r.results["time"][0] == 40.0 and r.results["time"][-1] == 40.5
     assert r.summary["fault"] is None and r.summary["status"] == "completed"
 
 
