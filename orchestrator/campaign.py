@@ -196,7 +196,7 @@ def _read_done(path: Path, rewrite: bool = True) -> dict[int, dict]:
     cut = bool(lines) and not lines[-1].endswith("\n")  # the last row was cut off
     reader = csv.DictReader(lines[:-1] if cut else lines)
     rows = list(reader)
-    whole = {_row_run(r): r for r in rows if _row_run(r) is not None}
+    whole = {i: r for r in rows if (i := _row_run(r)) is not None}
     kept = {i: r for i, r in whole.items() if not r.get("status", "").startswith(TASK_FAILED)}
     for r in kept.values():
         r.setdefault("fault_value_deg", "0")  # a table of a version that stuck it at 0 only
