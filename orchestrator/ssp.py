@@ -217,7 +217,9 @@ def uri_path(ref: str, context: str = "") -> str:
     parts = urlsplit(ref)
     if parts.scheme == "file":
         return unquote(parts.path)
-    if parts.scheme and len(parts.scheme) > 1:  # one letter: a Windows drive, not a scheme
+    if len(parts.scheme) == 1:  # a Windows drive ('C:/models/a.fmu'), not a scheme
+        return ref
+    if parts.scheme:
         raise SystemStructureError(f"{context + ': ' if context else ''}source '{ref}': "
                                    f"{parts.scheme}: URIs are not supported (relative and "
                                    "file: ones are)")
