@@ -739,12 +739,16 @@ class _Saves:
         self.first = math.ceil((branches.after - master.options.start_time)
                                / master.options.step - 1e-9)
         self.states: dict[int, object] = {}
+        self.warnings: dict[int, dict[str, tuple[int, str | None]]] = {}  # the FMUs' so far
 
     def offer(self) -> None:
-        """Save the state at the current point if it is one of the saving points."""
+        """Save the state at the current point if it is one of the saving points, with the
+        warnings the FMUs had logged by then (a branch's count starts from them)."""
         k = self.master.k
         if k == 0 or (k >= self.first and (k - self.first) % self.every == 0):
             self.states[k] = self.master.save_state()
+            self.warnings[k] = {n: (s.warnings, s.first_warning)
+                                for n, s in self.master.slaves.items()}
 
     def before(self, t: float) -> int:
         """The last saving point from which an event at ``t`` still acts where it would in a
@@ -857,8 +861,9 @@ class _Run:
         recorder = Recorder()
         recorder.start(master.columns, self.mopt.start_time, self.mopt.stop_time)
         recorder.extend(trunk, k + 1)
-        for s in self.slaves.values():
-            s.wall, s.warnings, s.first_warning = 0.0, 0, None  # the branch's own from here
+        for n, s in self.slaves.items():  # its wall times its own, its warnings as from the start
+            s.wall = 0.0
+            s.warnings, s.first_warning = saves.warnings[k][n]
         status, error = _advance(master, runner, [recorder], self.stop, self.alt)
         try:
             return replace(self, opt=opt).result(status, error, recorder, runner, fault, wall0,

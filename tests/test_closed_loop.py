@@ -193,6 +193,30 @@ def test_branched_fault_runs_equal_runs_from_the_start(built):
 
 
 
+def test_a_branch_counts_the_warnings_of_the_part_it_shares(built, monkeypatch):
+    """An fmi2Warning logged at 1 s, before the state a branch continues from (1.5 s): the
+    branch's fmu_warnings count it, as the same run from the start does."""
+    from orchestrator.master import Slave
+    from orchestrator.simulation import Branches
+
+    real_step = Slave.do_step
+
+    def do_step(self, t, h, final):
+        if self.name == "wind" and abs(t - 1.0) < 1e-9:
+            self.receive(1, "gust table ends")
+        real_step(self, t, h, final)
+
+    monkeypatch.setattr(Slave, "do_step", do_step)
+    kw = {"stop_time": 2.5, "plots": False, "progress": False, "keep_files": False}
+    trunk = simulate(fault="none", branches=Branches(
+        lambda run: [replace(run.options, fault="rudder-stuck", fault_time=2.0)], after=1.5),
+        **kw)
+    alone = simulate(fault="rudder-stuck", fault_time=2.0, **kw)
+    assert trunk.branches[0].summary["branched_from_s"] == 1.5
+    assert alone.summary["fmu_warnings"] == {"wind": {"count": 1, "first": "gust table ends"}}
+    assert trunk.branches[0].summary["fmu_warnings"] == alone.summary["fmu_warnings"]
+
+
 def test_branches_refuse_what_would_not_equal_a_run_from_the_start(built):
     """A branching run must be fault-free and in memory; a branch may change only the fault."""
     from orchestrator.simulation import Branches, UsageError
