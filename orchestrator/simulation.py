@@ -341,8 +341,7 @@ def check_options(structure: ssp.SystemStructure, options: list[RunOptions]) -> 
     for opt in options:
         params = assemble_parameters(structure, variables, opt)
         mopt = master_options(opt, structure, described)
-        events = sorted(_fault_events(opt, mopt, bool(_param(
-            params, "aircraft", "rudder_stuck", described, False))), key=lambda e: e.time)
+        events = sorted(_fault_events(opt, mopt, params, described), key=lambda e: e.time)
         fault = scheduled_fault(events, params, described, mopt.start_time)
         _check_run(mopt, fault, params, described, _step_origin(opt, structure.source, mopt),
                    events)
@@ -527,8 +526,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         origins: dict[tuple[str, str], str] = {}
         master, params = system.load(opt, origins)
         mopt = master.options
-        events += _fault_events(opt, mopt, bool(_param(
-            params, "aircraft", "rudder_stuck", slaves, False)))
+        events += _fault_events(opt, mopt, params, slaves)
         if opt.scenario_file:
             events += scen.load(opt.scenario_file)
         runner = scen.ScenarioRunner(events, master, structure.units)
@@ -844,9 +842,8 @@ class _Run:
         wall0 = time.perf_counter()
         master = self.master
         try:  # what would fail before the first step of the run from the start
-            runner = scen.ScenarioRunner(_fault_events(opt, self.mopt, bool(_param(
-                self.params, "aircraft", "rudder_stuck", self.slaves, False))), master,
-                master.structure.units)
+            runner = scen.ScenarioRunner(_fault_events(opt, self.mopt, self.params, self.slaves),
+                                         master, master.structure.units)
             fault = scheduled_fault(runner.events, self.params, self.slaves,
                                     self.mopt.start_time, origins)
             _check_run(self.mopt, fault, self.params, self.slaves, "", runner.events)
@@ -930,8 +927,8 @@ def scheduled_fault(events: list[scen.Event], params: dict, slaves: Components,
             "value_origin": angles[-1].origin if angles else origin("rudder_stuck_angle")}
 
 
-def _fault_events(opt: RunOptions, mopt: MasterOptions,
-                  stuck_from_start: bool = False) -> list[scen.Event]:
+def _fault_events(opt: RunOptions, mopt: MasterOptions, params: dict,
+                  slaves: Components) -> list[scen.Event]:
     """The events of ``--fault``: the rudder sticking at ``fault_time`` (none for 'none', or
     when neither its time nor its angle is given and the run does not span the default time:
     it ends before it, or a structure's run starts after it).
@@ -940,7 +937,7 @@ def _fault_events(opt: RunOptions, mopt: MasterOptions,
     with it is refused."""
     if opt.fault != "rudder-stuck":
         return []
-    if stuck_from_start:
+    if _param(params, "aircraft", "rudder_stuck", slaves, False):  # stuck from the start
         given = ([f"--fault-time {opt.fault_time:g}"] if opt.fault_time is not None else []) + (
             [f"--fault-value {opt.fault_value_deg:g}"] if opt.fault_value_deg is not None else [])
         if given:
