@@ -344,6 +344,25 @@ def test_one_campaign_at_a_time_in_a_folder(tmp_path):
                 pass
     with _only_campaign_in(out):  # released when the first one ends
         pass
+    # and across processes, as two batch jobs are: another process holds the lock
+    import subprocess
+    import sys
+
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, pathlib\n"
+         "from orchestrator.campaign import _only_campaign_in\n"
+         "with _only_campaign_in(pathlib.Path(sys.argv[1])):\n"
+         "    print('held', flush=True); sys.stdin.readline()", str(out)],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(UsageError, match="another campaign is running in this folder"):
+            with _only_campaign_in(out):
+                pass
+    finally:
+        holder.communicate("\n", timeout=30)
+    with _only_campaign_in(out):  # the other process ended, and its lock with it
+        pass
 
 
 def test_a_campaign_stops_at_a_worker_with_other_code(built, tmp_path, monkeypatch):
