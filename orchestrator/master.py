@@ -561,7 +561,8 @@ class Master:
         index = {c: i for i, c in enumerate(self.columns)}
         per_slave: dict[str, list] = {n: [] for n in self.order}
         for c in structure.connections:
-            f, o = ssp.connection_factor(c, descriptions, structure.units)
+            f, o = ssp.connection_factor(c, descriptions, structure.units_of(c.start[0]),
+                                         structure.units_of(c.end[0]))
             per_slave[c.end[0]].append((c.end[1], index[f"{c.start[0]}.{c.start[1]}"], f, o))
         self.routes: dict[str, _Route] = {}
         for n, entries in per_slave.items():

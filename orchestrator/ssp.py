@@ -9,7 +9,9 @@ its FMU, of the right type, in a unit convertible to the FMU's. Errors raise
 the variable.
 
 Units: a value may be given in any unit of the SSD's or SSV's ``Units`` (for example deg or rpm);
-it is converted to the FMU variable's unit through their base-unit factors (SSP 1.0, 5.3.3).
+it is converted to the FMU variable's unit through their base-unit factors (SSP 1.0, 5.3.3). An
+FMU's units are its own UnitDefinitions: two FMUs may define one unit name differently (each
+FMU's "rpm" is read with that FMU's factor), and a connection converts between them.
 """
 
 from __future__ import annotations
@@ -131,11 +133,16 @@ class SystemStructure:
     source: Path
     components: dict[str, Component]
     connections: list[Connection]
-    units: dict[str, Unit]
+    units: dict[str, Unit]  # the SSD's and SSVs' units, then any only an FMU defines
     start_time: float = 0.0
     stop_time: float | None = None
     master: dict[str, str] = field(default_factory=dict)
     workdir: Path | None = None
+    component_units: dict[str, dict[str, Unit]] = field(default_factory=dict)  # set by check
+
+    def units_of(self, component: str) -> dict[str, Unit]:
+        """The units ``component``'s variables are in: its FMU's UnitDefinitions first."""
+        return self.component_units.get(component, self.units)
 
     def close(self) -> None:
         """Remove files extracted from an archive."""
@@ -645,11 +652,15 @@ def referenced_files(ssd: Path) -> list[str]:
 # ----------------------------------------------------------------------------- meaning
 
 def convert(value: float, from_unit: str | None, to_unit: str | None, units: dict[str, Unit],
-            context: str) -> float:
-    """Convert a value between units; no unit means the variable's own unit."""
-    if from_unit is None or to_unit is None or from_unit == to_unit:
+            context: str, to_units: dict[str, Unit] | None = None) -> float:
+    """Convert a value from ``from_unit`` (defined in ``units``) to ``to_unit`` (defined in
+    ``to_units``, default ``units``); no unit means the variable's own unit. One name defined
+    alike on both sides, or on one side only, is the same unit."""
+    if from_unit is None or to_unit is None:
         return value
-    a, b = units.get(from_unit), units.get(to_unit)
+    a, b = units.get(from_unit), (units if to_units is None else to_units).get(to_unit)
+    if from_unit == to_unit and (a is None or b is None or a == b):
+        return value
     if a is None or b is None:
         missing = from_unit if a is None else to_unit
         raise SystemStructureError(f"{context}: unit '{missing}' is not defined")
@@ -676,10 +687,12 @@ def check(structure: SystemStructure, descriptions: dict) -> None:
     label = str(structure.source)
     variables = {name: {v.name: v for v in md.modelVariables}
                  for name, md in descriptions.items()}
-    units = dict(structure.units)
-    for md in descriptions.values():
-        for name, u in fmu_units(md).items():
+    own = {name: fmu_units(md) for name, md in descriptions.items()}
+    units = dict(structure.units)  # a value's unit: the SSD's or SSV's, else an FMU's
+    for defined in own.values():
+        for name, u in defined.items():
             units.setdefault(name, u)
+    scoped = {name: {**units, **defined} for name, defined in own.items()}
     once: dict[str, str] = {}  # guid -> first component of an FMU that allows one instance
     for comp in structure.components.values():
         md = descriptions[comp.name]
@@ -703,8 +716,8 @@ def check(structure: SystemStructure, descriptions: dict) -> None:
             if k.type and k.type != v.type:
                 raise SystemStructureError(f"{where}: type {k.type} but the FMU's variable is "
                                            f"{v.type}")
-            if k.unit and unit_of(v) and k.unit != unit_of(v):
-                convert(1.0, k.unit, unit_of(v), units, where)
+            if k.unit and unit_of(v):
+                convert(1.0, k.unit, unit_of(v), units, where, scoped[comp.name])
         for p in comp.parameters.values():
             where = f"{p.where}: parameter '{comp.name}.{p.name}'"
             v = fmu_vars.get(p.name)
@@ -723,7 +736,7 @@ def check(structure: SystemStructure, descriptions: dict) -> None:
                 # the unit conversion first, then the mapping's transformation, or the
                 # transformation alone with suppressUnitConversion (SSM, as on connections)
                 x = float(p.value) if p.suppress_unit_conversion else convert(
-                    float(p.value), p.unit, unit_of(v), units, where)
+                    float(p.value), p.unit, unit_of(v), units, where, scoped[comp.name])
                 p.value, p.unit = p.factor * x + p.offset, unit_of(v)
                 p.factor, p.offset, p.suppress_unit_conversion = 1.0, 0.0, False  # applied once
                 if not math.isfinite(p.value):
@@ -754,8 +767,8 @@ def check(structure: SystemStructure, descriptions: dict) -> None:
             raise SystemStructureError(f"{where}: a linear transformation applies to Real "
                                        "connections only")
         su, du = unit_of(src), unit_of(dst)
-        if su and du and su != du and not c.suppress_unit_conversion:
-            convert(1.0, su, du, units, where)
+        if su and du and not c.suppress_unit_conversion:
+            convert(1.0, su, du, scoped[c.start[0]], where, scoped[c.end[0]])
         if c.end in drivers:
             first = drivers[c.end]
             raise SystemStructureError(f"{where}: input '{'.'.join(c.end)}' is already driven "
@@ -774,7 +787,7 @@ def check(structure: SystemStructure, descriptions: dict) -> None:
                     and v.name not in comp.parameters:
                 raise SystemStructureError(f"{label}:{comp.line}: input '{comp.name}.{v.name}' "
                                            "is neither connected nor has a start value")
-    structure.units = units
+    structure.units, structure.component_units = units, scoped
 
 
 VENDOR_TOOL = "org.awes-cosim"  # the FMUs' VendorAnnotations (fmus/common/fmu_base.py)
@@ -854,15 +867,17 @@ def out_of_range(v: ScalarVariable | None, value: object) -> str:
     return ""
 
 
-def connection_factor(c: Connection, descriptions: dict, units: dict[str, Unit]) -> tuple[
-        float, float]:
-    """Overall (factor, offset) of a connection, its transformation and unit conversion."""
+def connection_factor(c: Connection, descriptions: dict, units: dict[str, Unit],
+                      dst_units: dict[str, Unit] | None = None) -> tuple[float, float]:
+    """Overall (factor, offset) of a connection, its transformation and unit conversion: the
+    output's unit read in ``units``, the input's in ``dst_units`` (default ``units``)."""
     src = next(v for v in descriptions[c.start[0]].modelVariables if v.name == c.start[1])
     dst = next(v for v in descriptions[c.end[0]].modelVariables if v.name == c.end[1])
     f, o = c.factor, c.offset
     su, du = unit_of(src), unit_of(dst)
-    if su and du and su != du and not c.suppress_unit_conversion:
-        a, b = units[su], units[du]
+    a = units.get(su) if su else None
+    b = (units if dst_units is None else dst_units).get(du) if du else None
+    if a is not None and b is not None and a != b and not c.suppress_unit_conversion:
         # the unit conversion first, then the transformation (SSP 1.0, LinearTransformation):
         # y = f ((a.f x + a.o) - b.o) / b.f + o
         f, o = f * a.factor / b.factor, f * (a.offset - b.offset) / b.factor + o

@@ -374,6 +374,68 @@ def test_a_unit_and_range_given_by_the_declared_type_count(tmp_path):
     assert ssp.out_of_range(w, 60.0) == ""
 
 
+UNIT_MD = """<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="{name}" guid="{{{name}}}"
+    numberOfEventIndicators="0">
+  <CoSimulation modelIdentifier="{name}"/>
+  <UnitDefinitions><Unit name="rpm"><BaseUnit {rpm}/></Unit></UnitDefinitions>
+  <ModelVariables>
+    <ScalarVariable name="n" valueReference="1" causality="{causality}" variability="continuous">
+      <Real unit="rpm"{start}/></ScalarVariable>
+  </ModelVariables>
+  <ModelStructure>{outputs}</ModelStructure>
+</fmiModelDescription>
+"""
+RPM_RAD = 'rad="1" s="-1" factor="0.10471975511965977"'  # rev/min as rad/s
+
+
+def _unit_system(tmp_path, src_rpm: str, dst_rpm: str, value: float | None = None):
+    """A system a.n -> b.n whose FMUs each define 'rpm' (src_rpm, dst_rpm: BaseUnit
+    attributes), b.n given ``value`` rpm by the structure's own 'rpm' (rev/min as rad/s) if
+    not None, checked; returns the structure and the model descriptions."""
+    mds = {}
+    for name, rpm, causality in (("a", src_rpm, "output"), ("b", dst_rpm, "input")):
+        path = tmp_path / f"{name}.xml"
+        path.write_text(UNIT_MD.format(
+            name=name, rpm=rpm, causality=causality,
+            start="" if causality == "output" else ' start="0"',
+            outputs='<Outputs><Unknown index="1"/></Outputs>' if causality == "output" else ""))
+        mds[name] = fmpy.read_model_description(str(path), validate=False)
+    comps = {n: ssp.Component(n, f"{n}.fmu", None, i, {"n": ssp.Connector(
+        "n", "output" if n == "a" else "input", "Real", None, i)}) for i, n in enumerate("ab")}
+    if value is not None:
+        del comps["b"].connectors["n"]
+        comps["b"].parameters["n"] = ssp.Parameter("n", "Real", value, "rpm", "p.ssv:3")
+        connections = []
+    else:
+        connections = [ssp.Connection(("a", "n"), ("b", "n"), 1.0, 0.0, 5)]
+    own = ssp.fmu_units(mds["a"])
+    structure = ssp.SystemStructure("s", tmp_path / "s.ssd", comps, connections,
+                                    {"rpm": ssp.Unit("rpm", own["rpm"].exponents,
+                                                     own["rpm"].factor)})
+    ssp.check(structure, mds)
+    return structure, mds
+
+
+def test_each_fmu_reads_a_unit_name_with_its_own_definition(tmp_path):
+    """Two FMUs may define one unit name differently: a.n in a's 'rpm' (rev/min) feeds b.n in
+    b's 'rpm' (here rev/s, a vendor's slip) through both definitions (1/60); alike
+    definitions connect at 1; unlike dimensions are refused; a value given in the structure's
+    'rpm' is converted to b's."""
+    rpm_rev_s = 'rad="1" s="-1" factor="6.283185307179586"'
+    for dst, factor in ((RPM_RAD, 1.0), (rpm_rev_s, 1.0 / 60.0)):
+        structure, mds = _unit_system(tmp_path, RPM_RAD, dst)
+        c = structure.connections[0]
+        f, o = ssp.connection_factor(c, mds, structure.units_of("a"), structure.units_of("b"))
+        assert (f, o) == (pytest.approx(factor, rel=1e-12), 0.0)
+    with pytest.raises(ssp.SystemStructureError,
+                       match=r"s\.ssd:5: connection a\.n -> b\.n: unit 'rpm' cannot be "
+                             r"converted to 'rpm'$"):
+        _unit_system(tmp_path, RPM_RAD, 's="-1" factor="0.016666666666666666"')
+    structure, _ = _unit_system(tmp_path, RPM_RAD, rpm_rev_s, value=120.0)
+    assert structure.components["b"].parameters["n"].value == pytest.approx(2.0, rel=1e-12)
+
+
 def test_suppressed_unit_conversion_applies_the_transformation_alone():
     """suppressUnitConversion="true": the transformation replaces the conversion (SSP 1.0)."""
     f, o = ssp.connection_factor(*_connection_between("rad", "deg", 2.0, 1.0, suppress=True))
