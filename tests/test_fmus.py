@@ -254,6 +254,48 @@ def _instance(built, name: str, start: dict, label: str):
     return fmu, outputs, refs
 
 
+TUNED_INPUTS = {  # inputs under which every tunable parameter has something to act on
+    "controller": {"ground_force": 800.0, "x": 211.4, "y": 67.8, "z": -116.9, "vx": -14.9,
+                   "vy": -1.1, "vz": -26.2, "r": 0.32, "airspeed": 37.4, "alpha": 0.14}}
+# (the reference run's flight state at 20 s: on the loop, rudder within its limit)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_a_tunable_parameter_set_during_a_run_acts(built, name):
+    """FMI 2.0 (variability tunable): a value set between two doSteps is the one the next steps
+    use. Each tunable parameter, set to another value after 0.05 s, changes an output from
+    then on, against an instance that keeps the start value (a scenario event or another
+    tool's change is otherwise recorded as applied while the FMU computes as before)."""
+    md = fmpy.read_model_description(str(built[f"fmu:{name}"]))
+    tunable = [v for v in md.modelVariables if v.variability == "tunable" and v.type == "Real"]
+    inputs = TUNED_INPUTS.get(name, {})
+    assert tunable or name not in TUNED_INPUTS
+
+    def run(change: tuple[str, float] | None) -> np.ndarray:
+        fmu, outputs, refs = _instance(built, name, {}, "tuned")
+        try:
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+            fmu.exitInitializationMode()
+            rows = []
+            for k in range(20):
+                if change is not None and k == 5:
+                    fmu.setReal([refs[change[0]]], [change[1]])
+                drive_step(fmu, refs, inputs, k)
+                rows.append(fmu.getReal(outputs))
+            fmu.terminate()
+        finally:
+            fmu.freeInstance()
+        return np.array(rows)
+
+    before = run(None)
+    for v in tunable:
+        start = float(v.start)
+        after = run((v.name, 1.5 * start if start else 0.1))
+        assert np.array_equal(after[:5], before[:5]), v.name
+        assert np.abs(after[5:] - before[5:]).max() > 0.0, f"{name}.{v.name} set mid-run acts"
+
+
 def test_each_fmu_saves_restores_and_serializes_its_state(built, tmp_path):
     """FMI 2.0 2.1.8 under plain fmpy: a state taken after 0.5 s and set again (twice) repeats
     the next second bit for bit; serialized, it continues identically in a fresh instance of
