@@ -209,6 +209,27 @@ def test_case2_scaled_printed_rule_exact():
         assert out[0] == pytest.approx(624.0, rel=1e-9), f"F = {F!r}"
 
 
+@pytest.mark.parametrize("F", [0.0, 30.0])
+def test_a_k_d_that_would_reverse_the_moment_gives_way_to_k_u(F):
+    """Case 3 towards case 2 at small thrust with roll and pitch together, M = (-504, 396,
+    14.4) N m: W = (1.8, -0.6, -0.6, -0.6) W_max at F = 0 (hadamard_w), so the printed K_d =
+    (W_min - B F)/(B M) of a rotor at -0.6 is negative and would deliver -M. K_u runs instead:
+    the moment keeps its direction (cosine 1 before the clip lifts the low rotors to W_min,
+    positive after it)."""
+    E, B = equal_rotors()
+    M = np.array([-504.0, 396.0, 14.4])
+    w0 = hadamard_w(F, tuple(M))
+    assert np.any(w0 > W_MAX) and np.any(w0 < W_MIN)
+    assert (w0.max() - W_MAX) >= (W_MIN - w0.min())  # towards case 2: K_d first, as printed
+    i = int(np.argmin(w0))
+    assert (W_MIN - B[i, 0] * F) / (B[i, 1:] @ M) < 0.0  # the printed K_d
+    w, case = al.saturate(B, F, M, W_MIN, W_MAX, "scaled")
+    assert case == 3
+    assert np.all((w >= W_MIN) & (w <= W_MAX))
+    assert cosine(al.delivered(E, w)[1:], M) > 0.9
+    assert w.max() == pytest.approx(W_MAX, rel=1e-9)  # K_u: the largest rotor at W_max
+
+
 def test_case3_towards_case1_scaled():
     """Case 3, F 600 N, M_z 14.4: lower limit exceeded most, K_u = 5/6, M_z 11.52 (ratio 0.8).
 

@@ -17,6 +17,9 @@ Saturation management, Fig. 7: three cases on the allocated Omega_i^2 against [W
    fell below W_min (as printed, K_d > 1 when the collective thrust is large: it enlarges the
    moment, although the text says "scaled down");
 3. both: apply the case whose limit is exceeded the most (violations measured in Omega^2).
+The printed K_d is negative when the smallest rotor's share of the collective thrust is above
+W_min while its share of the moment is negative (small thrust, roll and pitch together): it would
+reverse the moment, so such a case takes K_u instead.
 With F_Tz,d = 0 the b-weighted Omega_i^2 sum to zero, so some are always negative and K_u, as
 printed, enlarges the moment until one diagonal pair sits at Omega_max (erratum 10); scaling cannot
 make a negative Omega^2 positive, so a final clip to [Omega_min, Omega_max] follows. The project
@@ -85,8 +88,8 @@ def saturate(B: np.ndarray, thrust: float, moment: np.ndarray, w_min: float, w_m
         if mode == "offset":
             w = _offset(B, thrust, moment, w_min, w_max)
         elif mode == "scaled":
-            if use_up:  # case 2 (or 3 towards it): K_d, then K_u if needed
-                k = _scale_to(B, thrust, moment, int(np.argmin(w)), w_min)
+            k = _scale_to(B, thrust, moment, int(np.argmin(w)), w_min) if use_up else 0.0
+            if use_up and k > 0.0:  # case 2 (or 3 towards it): K_d, then K_u if needed
                 moment = k * moment
                 w = B @ np.concatenate([[thrust], moment])
                 # K_d put the smallest exactly on W_min; only a rotor clearly below it calls
@@ -94,7 +97,7 @@ def saturate(B: np.ndarray, thrust: float, moment: np.ndarray, w_min: float, w_m
                 if np.any(w < w_min * (1.0 - 1e-9)):
                     k = _scale_to(B, thrust, moment, int(np.argmax(w)), w_max)
                     w = B @ np.concatenate([[thrust], k * moment])
-            else:  # case 1 (or 3 towards it): K_u, eq (16)
+            else:  # case 1 (or 3 towards it), or a K_d that would reverse M_d: K_u, eq (16)
                 k = _scale_to(B, thrust, moment, int(np.argmax(w)), w_max)
                 w = B @ np.concatenate([[thrust], k * moment])
         else:
