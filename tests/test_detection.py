@@ -230,6 +230,28 @@ def test_flag_crossing_time_and_lock():
     assert det.raw == 0.0
     assert det.filtered < 0.01 * p.threshold
     assert det.flag_time == t_flag
+    # a second crossing keeps the first time (the flag time is when the fault was found)
+    for k in range(n_cross + 300, n_cross + 400):
+        assert det.update(k * T, C, (0.0, 0.0, 0.0), moment)
+    assert det.filtered > p.threshold
+    assert det.flag_time == t_flag
+
+
+def test_the_detector_passes_the_printed_yaw_row_on():
+    """FaultDetector.update(literal_yaw=True) computes the residuals with the printed yaw row,
+    as residuals() does; the two rows differ when p q is not zero."""
+    rates, moment = (0.3, 0.2, 0.1), pitch_moment_for(1.0)
+    for literal in (False, True):
+        det = FaultDetector(DetectorParams(arm_time=0.0))
+        det.update(0.0, C, rates, moment, literal)
+        accel = RateDifferentiator(DetectorParams().derivative_cutoff, T).update(rates)
+        assert det.residual == pytest.approx(residuals(C, rates, moment, accel, literal),
+                                             rel=1e-12, abs=1e-12)
+    with_printed = FaultDetector(DetectorParams(arm_time=0.0))
+    with_printed.update(0.0, C, rates, moment, True)
+    det = FaultDetector(DetectorParams(arm_time=0.0))
+    det.update(0.0, C, rates, moment, False)
+    assert abs(with_printed.residual[2] - det.residual[2]) > 1e-6
 
 
 def test_no_flag_below_threshold():

@@ -73,3 +73,67 @@ def test_the_rotor_limits_are_the_tables_at_the_measured_hub_velocities(controll
     expected, _ = controller.tables.lookup(hub_velocities(v_rel, rates, controller.p.layout),
                                            om, h)
     assert t_max == pytest.approx(expected, rel=1e-12)
+
+
+def _recovering(controller: FlightController, m: Measurements):
+    """The commands of one sample with the fault flag up (as after a detection)."""
+    controller.detector.flag = True
+    return controller.update(40.0, m)
+
+
+def test_after_detection_the_rotors_take_the_surfaces_moment(controller):
+    """Section 3.3: with the flag up every surface command is zero and the rotors, still before
+    it, spin within [Omega_min, Omega_max] with a yaw moment of the sign of M_d,z, the moment
+    the rudder law asks for (both signs of the rudder's demand)."""
+    p = controller.p
+    controller.update(0.0, FLIGHT)
+    r_ref = controller.guidance.r_ref
+    for dr in (-0.05, 0.05):
+        m = replace(FLIGHT, rates=(0.0, 0.0, r_ref + dr))
+        nominal = FlightController(p, controller.aero, controller.tables).update(0.0, m)
+        assert nominal.rotors == (0.0, 0.0, 0.0, 0.0) and nominal.rudder != 0.0
+        out = _recovering(FlightController(p, controller.aero, controller.tables), m)
+        assert (out.aileron, out.elevator, out.rudder) == (0.0, 0.0, 0.0)
+        assert out.desired_moment == pytest.approx(nominal.desired_moment, rel=1e-12)
+        assert all(p.omega_min * (1 - 1e-9) <= w <= p.omega_max * (1 + 1e-9)
+                   for w in out.rotors)
+        assert out.rotor_moment[2] * out.desired_moment[2] > 0.0, dr
+        assert out.saturation_case in (1, 2, 3)
+
+
+def test_recovery_options_keep_the_trim_or_stay_off(controller, rotor_tables):
+    """zero_elevator_on_recovery=false keeps the elevator at its trim after detection;
+    aftc_enabled=false leaves the nominal law running (rotors still) with the flag up."""
+    aero = controller.aero
+    kept = _recovering(FlightController(replace(controller.p, zero_elevator_on_recovery=False),
+                                        aero, rotor_tables), FLIGHT)
+    assert kept.elevator == controller.p.elevator_trim and kept.rudder == 0.0
+    assert any(w > 0.0 for w in kept.rotors)
+    off = FlightController(replace(controller.p, aftc_enabled=False), aero, rotor_tables)
+    out = _recovering(off, FLIGHT)
+    nominal = FlightController(controller.p, aero, rotor_tables).update(40.0, FLIGHT)
+    assert (out.rotors, out.rudder, out.elevator) == (
+        (0.0, 0.0, 0.0, 0.0), nominal.rudder, controller.p.elevator_trim)
+
+
+def test_the_gains_and_limits_have_their_size(controller):
+    """The winch law's slope is K_winch (m/s per N); the rudder stays within its limit at
+    any yaw-rate error and is K_r (r_ref - r) inside it; eq (13) uses the density at the
+    altitude -z (frame A, Z down)."""
+    from fmus.common.atmosphere import density
+    from fmus.controller.detection import desired_moment
+    from fmus.controller.flight_controller import CONTROL_DERIVATIVES
+
+    p = controller.p
+    a = controller.update(0.0, replace(FLIGHT, ground_force=800.0)).reel_speed_ref
+    assert a == pytest.approx(p.k_winch * 100.0, rel=1e-12)
+    r_ref = controller.guidance.r_ref
+    for dr in (-10.0, 10.0):
+        out = controller.update(0.01, replace(FLIGHT, rates=(0.0, 0.0, r_ref + dr)))
+        assert abs(out.rudder) == pytest.approx(p.rudder_limit, rel=1e-12)
+    out = controller.update(0.02, replace(FLIGHT, rates=(0.0, 0.0, r_ref + 0.01)))
+    assert out.rudder == pytest.approx(p.k_r * -0.01, rel=1e-9)
+    d = {k: controller.aero.derivative(k, FLIGHT.alpha) for k in CONTROL_DERIVATIVES}
+    qbar = 0.5 * density(-FLIGHT.position[2]) * FLIGHT.airspeed**2
+    assert out.desired_moment == pytest.approx(desired_moment(
+        qbar, p.S, p.b, p.c, d, 0.0, 0.0, out.rudder), rel=1e-12)
