@@ -5,6 +5,7 @@ from __future__ import annotations
 import inspect
 import math
 import os
+import re
 import subprocess
 import sys
 
@@ -296,11 +297,55 @@ def test_a_tunable_parameter_set_during_a_run_acts(built, name):
         assert np.abs(after[5:] - before[5:]).max() > 0.0, f"{name}.{v.name} set mid-run acts"
 
 
-def test_each_fmu_saves_restores_and_serializes_its_state(built, tmp_path):
+def test_what_can_be_set_when_follows_fmi(built):
+    """FMI 2.0 (3.2.3, 4.2.4): outputs are never set; fixed parameters until initialization
+    ends, in any order and out of range on the way (checked when it is entered); after it a
+    fixed parameter is refused, as is a tunable one out of range, naming the variable. Each
+    refusal is fatal for its instance (pythonfmu 0.7), which is then left alone."""
+    from fmpy.fmi1 import FMICallException
+
+    def fresh(name: str):
+        s = Slave(f"sets_{name}", built[f"fmu:{name}"])  # keeps the FMU's log messages
+        s.instantiate()
+        return s, s.fmu, {v.name: v.valueReference for v in s.md.modelVariables}
+
+    def refused(s: Slave, var: str, value: float) -> str:
+        with pytest.raises(FMICallException):
+            s.fmu.setReal([refs[var]], [value])
+        return " ".join(text for _, _, text in s.messages)
+
+    s, fmu, refs = fresh("winch")
+    fmu.setReal([refs["tau"]], [-1.0])  # on the way to a valid value: not checked yet
+    fmu.setReal([refs["tau"]], [0.3])
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.setReal([refs["tau"]], [0.2])  # still in initialization
+    fmu.exitInitializationMode()
+    fmu.setReal([refs["speed_ref"]], [1.0])  # an input: any time
+    fmu.doStep(0.0, 0.01)
+    assert fmu.getReal([refs["speed"]])[0] == pytest.approx(1.0 - math.exp(-0.01 / 0.2))
+    assert "tau is a fixed parameter: it can be set until initialization ends" in refused(
+        s, "tau", 0.5)
+
+    s, fmu, refs = fresh("winch")
+    assert "speed is an output: it cannot be set" in refused(s, "speed", 5.0)
+
+    s, fmu, refs = fresh("controller")
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fmu.setReal([refs["force_ref"]], [650.0])  # tunable, in range
+    fmu.doStep(0.0, 0.01)
+    assert "force_ref = -5 N: must be at least 0" in refused(s, "force_ref", -5.0)
+
+
+def test_each_fmu_saves_restores_and_serializes_its_state(built, tmp_path, ideal_winch):
     """FMI 2.0 2.1.8 under plain fmpy: a state taken after 0.5 s and set again (twice) repeats
     the next second bit for bit; serialized, it continues identically in a fresh instance of
     another process that was never initialized and has the default parameters. A state of
-    another FMU is refused with a message naming both."""
+    another FMU is refused with a message naming both, and one of another build of the same
+    FMU (a variant with other code, whose pickle would bring the first build's classes back)
+    with a message naming both builds."""
     expected = {}
     for name, (params, inputs) in STATE_CASES.items():
         fmu, outputs, refs = _instance(built, name, params, "original")
@@ -356,17 +401,24 @@ def test_each_fmu_saves_restores_and_serializes_its_state(built, tmp_path):
         "    fmu.terminate()\n"
         "    fmu.freeInstance()\n"
         "print('RESTORED', flush=True)\n"
-        "md = fmpy.read_model_description(fmus['wind'])\n"
-        "fmu = FMU2Slave(guid=md.guid, unzipDirectory=fmpy.extract(fmus['wind']),\n"
-        "                modelIdentifier=md.coSimulation.modelIdentifier, instanceName='other')\n"
-        "fmu.instantiate(loggingOn=True)  # fmpy prints the FMU's log messages\n"
-        "try:\n"
-        "    fmu.setFMUstate(fmu.deSerializeFMUstate(open(f'{folder}/winch.state', 'rb').read()))\n"
-        "except Exception as err:\n"
-        "    print('REFUSED', err, flush=True)\n")
+        f"fmus['variant'] = {str(ideal_winch)!r}\n"
+        "for other, blob in (('variant', 'winch'), ('wind', 'winch')):\n"
+        "    md = fmpy.read_model_description(fmus[other])\n"
+        "    fmu = FMU2Slave(guid=md.guid, unzipDirectory=fmpy.extract(fmus[other]),\n"
+        "                    modelIdentifier=md.coSimulation.modelIdentifier,\n"
+        "                    instanceName='other')\n"
+        "    fmu.instantiate(loggingOn=True)  # fmpy prints the FMU's log messages\n"
+        "    try:\n"
+        "        fmu.setFMUstate(fmu.deSerializeFMUstate(open(f'{folder}/{blob}.state',\n"
+        "                                                     'rb').read()))\n"
+        "    except Exception as err:\n"
+        "        print('REFUSED', err, flush=True)\n")
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                          timeout=300, cwd=tmp_path, env={**os.environ, "TMPDIR": str(tmp_path)})
     assert "RESTORED" in out.stdout, out.stdout + out.stderr
     for name, rows in expected.items():
         assert np.array_equal(np.load(tmp_path / f"{name}.npy"), rows), name
     assert "the serialized state is of a Winch FMU, not a Wind" in out.stdout, out.stdout
+    assert out.stdout.count("REFUSED") == 2, out.stdout
+    assert re.search(r"the serialized state is of another build of this FMU \(winch_\w+, "
+                     r"this one is winch_\w+\)", out.stdout), out.stdout

@@ -22,7 +22,15 @@
   instance's future depends on (variable values, mode, physics objects and their integrator
   state, random generators), sharing only the read-only data tables of :meth:`cached`. A
   serialized state is a pickle: it restores into an instance of the same build of the FMU, in
-  any process, and must come from a trusted source.
+  any process (a state of another build, a variant with other code, is refused: its pickle
+  would bring that build's classes back), and must come from a trusted source.
+* What may be set when (FMI 2.0, 3.2.3 and 4.2.4): outputs never; fixed parameters until
+  initialization ends (until then a tool may set values in any order, so ranges are checked
+  when initialization is entered and left); inputs and tunable parameters at any time, a
+  tunable parameter's range checked as it is set. pythonfmu 0.7 turns every exception into
+  fmi2Fatal, so a refused set is fatal for the instance, with its message logged.
+* DefaultExperiment stepSize is the 10 ms communication step the FMUs are made for (what
+  fmpy's simulate_fmu and other tools take when not told).
 """
 
 from __future__ import annotations
@@ -36,6 +44,7 @@ from typing import TYPE_CHECKING, TypeVar
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu.default_experiment import DefaultExperiment
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Hashable
@@ -61,8 +70,8 @@ _KEPT_DICTS: list[dict] = []  # see the module docstring: pythonfmu 0.7 over-rel
 # not its state: a state set into another instance keeps that instance's
 _STRUCTURE = frozenset({"vars", "log_queue", "_cache", "_units", "_outputs", "_real_names",
                         "_real_inputs", "_bounds", "instance_name", "resources", "visible",
-                        "guid"})
-_STATE_FORMAT = 1
+                        "guid", "_fixed", "_tunable", "_names"})
+_STATE_FORMAT = 2  # 2: the build (entry module name) in the header
 
 _CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input,
               "output": Fmi2Causality.output}
@@ -74,6 +83,7 @@ class AwesSlave(Fmi2Slave):
 
     author = "awes-cosim developers"
     license = "MIT"
+    default_experiment = DefaultExperiment(step_size=0.01)
 
     def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
@@ -86,6 +96,10 @@ class AwesSlave(Fmi2Slave):
         self._real_inputs: dict[int, str] = {}  # settable Real variables
         self._bounds: dict[str, tuple[float | None, float | None, bool]] = {}
         self._choices: dict[str, tuple[str, ...]] = {}
+        self._names: dict[int, str] = {}  # value reference -> name, every settable variable
+        self._fixed: set[int] = set()  # fixed parameters: settable until initialization ends
+        self._tunable: dict[int, str] = {}  # tunable parameters: range checked when set
+        self._stepping = False  # initialization has ended
         module = sys.modules.get(type(self).__module__)
         if module is not None:
             _KEPT_DICTS.append(vars(module))
@@ -162,6 +176,11 @@ class AwesSlave(Fmi2Slave):
             kwargs["variability"] = Fmi2Variability.discrete
         var = vtype(name, **kwargs)
         self.register_variable(var)
+        if causality != "output":
+            self._names[var.value_reference] = name
+        if causality == "parameter":
+            (self._tunable.__setitem__(var.value_reference, name) if tunable
+             else self._fixed.add(var.value_reference))
         if vtype is Real:
             self._units[name] = unit
             self._real_names[var.value_reference] = name
@@ -185,6 +204,27 @@ class AwesSlave(Fmi2Slave):
         self.setup()
         self.start()
         self._initializing = False
+        self._stepping = True
+
+    def _check_set(self, vrs: list[int], values: list | None = None) -> None:
+        """Refuse (ValueError naming the variable) a set FMI 2.0 does not allow now: an output
+        or unknown reference, a fixed parameter after initialization; after initialization a
+        tunable parameter out of its range."""
+        for i, vr in enumerate(vrs):
+            name = self._names.get(vr)
+            if name is None:
+                known = next((v.name for v in self.vars.values() if v.value_reference == vr),
+                             None)
+                raise ValueError(f"{known} is an output: it cannot be set" if known else
+                                 f"no variable has value reference {vr}")
+            if self._stepping and vr in self._fixed:
+                raise ValueError(f"{name} is a fixed parameter: it can be set until "
+                                 "initialization ends, not during the run")
+            if self._stepping and values is not None and name in self._bounds:
+                lo, hi, strict = self._bounds[name]
+                out = check_bounds(name, values[i], self._units.get(name, "1"), lo, hi, strict)
+                if out:
+                    raise ValueError(out)
 
     def get_real(self, vrs: list[int]) -> list[float]:
         if self._initializing:
@@ -197,6 +237,8 @@ class AwesSlave(Fmi2Slave):
             return super().get_real(vrs)  # raises pythonfmu's error for a non-Real reference
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
+        if self._stepping or any(vr not in self._real_inputs for vr in vrs):
+            self._check_set(vrs, values)
         try:
             names = self._real_inputs
             attrs = self.__dict__
@@ -204,6 +246,24 @@ class AwesSlave(Fmi2Slave):
                 attrs[names[vr]] = value
         except (KeyError, IndexError, TypeError):
             super().set_real(vrs, values)
+
+    def set_integer(self, vrs: list[int], values: list[int]) -> None:
+        self._check_set(vrs, values)
+        super().set_integer(vrs, values)
+
+    def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
+        self._check_set(vrs)
+        super().set_boolean(vrs, values)
+
+    def set_string(self, vrs: list[int], values: list[str]) -> None:
+        self._check_set(vrs)
+        if self._stepping:
+            for vr, value in zip(vrs, values, strict=False):
+                choices = self._choices.get(self._names[vr])
+                if choices is not None and value not in choices:
+                    raise ValueError(f"{self._names[vr]} = {value!r}: must be one of "
+                                     f"{', '.join(choices)}")
+        super().set_string(vrs, values)
 
     def check_parameters(self) -> None:
         """Raise ValueError naming the first variable whose value is outside its declared range."""
@@ -231,7 +291,11 @@ class AwesSlave(Fmi2Slave):
         """fmi2GetFMUstate: a copy of the instance's state (see the module docstring)."""
         tables = {id(v): k for k, v in self._cache.items()}
         attrs = {k: v for k, v in self.__dict__.items() if k not in _STRUCTURE}
-        return FmuState(copy.deepcopy(attrs, self._shared()), tables, type(self).__qualname__)
+        return FmuState(copy.deepcopy(attrs, self._shared()), tables, self._build())
+
+    def _build(self) -> str:
+        """The build this instance runs: its entry module (hashed per build) and class."""
+        return f"{type(self).__module__}.{type(self).__qualname__}"
 
     def _set_fmu_state(self, state: FmuState | SerializedFmuState) -> None:
         """fmi2SetFMUstate: this instance continues exactly as the one ``state`` was taken of.
@@ -239,6 +303,9 @@ class AwesSlave(Fmi2Slave):
         if isinstance(state, SerializedFmuState):
             attrs = state.load(self)
         elif isinstance(state, FmuState):
+            if state.cls != self._build():
+                raise ValueError(f"the FMU state is of {state.cls}, not of this build "
+                                 f"({self._build()})")
             attrs = copy.deepcopy(state.attrs, self._shared())
         else:
             raise TypeError(f"not an FMU state of this FMU: {type(state).__name__}")
@@ -343,9 +410,13 @@ class SerializedFmuState:
             ok = False
         if not ok:
             raise ValueError("not a serialized FMU state of this FMU (or of another version)")
-        if head["class"] != type(slave).__qualname__:
-            raise ValueError(f"the serialized state is of a {head['class']} FMU, not a "
-                             f"{type(slave).__qualname__}")
+        theirs, ours = head["class"].rsplit(".", 1), slave._build().rsplit(".", 1)
+        if theirs[1] != ours[1]:
+            raise ValueError(f"the serialized state is of a {theirs[1]} FMU, not a {ours[1]}")
+        if theirs[0] != ours[0]:
+            raise ValueError(f"the serialized state is of another build of this FMU ({theirs[0]}, "
+                             f"this one is {ours[0]}): a state restores only into the build "
+                             "it was taken of")
         if any(k not in slave._cache for k in head["keys"]):
             before = dict(slave.__dict__)
             try:
