@@ -649,3 +649,66 @@ def test_euler_angles_round_trip_and_compose_yaw_pitch_roll():
                                 quat.axis_angle((1, 0, 0), roll))
         assert q == pytest.approx(product, abs=1e-12)
         assert quat.to_euler(q) == pytest.approx((roll, pitch, yaw), abs=1e-9)
+
+
+def test_sideslip_deflections_and_pitch_rate_push_and_turn_the_right_way(aero):
+    """Eqs (8)-(9) through the model, each effect against level flight at alpha = 0 (30 m/s,
+    100 m), where wind and body axes differ by beta alone (independent of wind_to_body):
+    - sideslip beta > 0 (the air from the right): side force to the left (C_Y,beta < 0), roll
+      to the left (dihedral, C_l,beta < 0), nose to the right into the air (C_n,beta > 0);
+    - rudder +: side force to the right, yaw to the left, roll to the right;
+    - elevator + (trailing edge down): more lift (up, -z body), nose down;
+    - pitch rate: more lift (C_L,q > 0);
+    - aileron: roll and yaw of C_l,da and C_n,da;
+    each of the size C qbar S (b or c) times the angle or normalised rate, and the
+    surface_moment output is the deflection terms alone."""
+    ac = model(aero, rotors_enabled=False)
+    P = AircraftParams()
+    V, h = 30.0, 100.0
+    qs = 0.5 * density(h) * V * V * P.S
+    d = {k: aero.derivative(k, 0.0) for k in (
+        "CY_beta", "Cl_beta", "Cn_beta", "CY_dr", "Cl_dr", "Cn_dr", "CL_de", "Cm_de", "CL_q",
+        "Cl_da", "Cn_da")}
+    assert d["CY_beta"] < 0 < d["Cn_beta"] and d["Cl_beta"] < 0
+    assert d["CY_dr"] > 0 > d["Cn_dr"] and d["Cl_dr"] > 0
+    assert d["CL_de"] > 0 > d["Cm_de"] and d["CL_q"] > 0
+
+    def loads(velocity=(V, 0.0, 0.0), rates=(0.0, 0.0, 0.0), deflections=(0.0, 0.0, 0.0)):
+        x = initial_state((0.0, 0.0, -h), velocity, (1.0, 0.0, 0.0, 0.0), rates, deflections)
+        det = ac.evaluate(x, Inputs(), detail=True)[1]
+        return np.array(det.aero_force), np.array(det.aero_moment), np.array(
+            det.surface_moment)
+
+    f0, m0, s0 = loads()
+    assert s0 == pytest.approx([0.0, 0.0, 0.0], abs=1e-12)
+    drag = -f0[0]
+    beta = 0.05  # the air from the right: the aircraft moves to the right through it
+    f, m, _ = loads(velocity=(V * math.cos(beta), V * math.sin(beta), 0.0))
+    side = qs * d["CY_beta"] * beta
+    # body y = sin(beta) x_wind + cos(beta) y_wind, x_wind = -drag (C_D depends on alpha)
+    assert f[1] == pytest.approx(-math.sin(beta) * drag + math.cos(beta) * side, rel=1e-9)
+    assert f[1] < 0.0
+    assert m - m0 == pytest.approx([qs * P.b * d["Cl_beta"] * beta, 0.0,
+                                    qs * P.b * d["Cn_beta"] * beta], rel=1e-3, abs=1e-9)
+    assert m[0] - m0[0] < 0.0 < m[2] - m0[2]
+    dr = math.radians(5.0)
+    f, m, s = loads(deflections=(0.0, 0.0, dr))
+    assert f - f0 == pytest.approx([0.0, qs * d["CY_dr"] * dr, 0.0], rel=1e-9, abs=1e-9)
+    rudder = np.array([qs * P.b * d["Cl_dr"] * dr, 0.0, qs * P.b * d["Cn_dr"] * dr])
+    assert m - m0 == pytest.approx(rudder, rel=1e-9, abs=1e-9)
+    assert s == pytest.approx(rudder, rel=1e-9, abs=1e-9)
+    assert f[1] - f0[1] > 0.0 and m[2] - m0[2] < 0.0 < m[0] - m0[0]
+    de = math.radians(3.0)
+    f, m, s = loads(deflections=(0.0, de, 0.0))
+    assert f - f0 == pytest.approx([0.0, 0.0, -qs * d["CL_de"] * de], rel=1e-9, abs=1e-9)
+    assert m - m0 == pytest.approx([0.0, qs * P.c * d["Cm_de"] * de, 0.0], rel=1e-9, abs=1e-9)
+    assert s == pytest.approx([0.0, qs * P.c * d["Cm_de"] * de, 0.0], rel=1e-9, abs=1e-9)
+    assert f[2] - f0[2] < 0.0 and m[1] - m0[1] < 0.0
+    rate = 0.3
+    f, _, _ = loads(rates=(0.0, rate, 0.0))
+    assert f[2] - f0[2] == pytest.approx(-qs * d["CL_q"] * rate * P.c / (2 * V), rel=1e-9)
+    da = math.radians(4.0)
+    _, m, s = loads(deflections=(da, 0.0, 0.0))
+    aileron = np.array([qs * P.b * d["Cl_da"] * da, 0.0, qs * P.b * d["Cn_da"] * da])
+    assert m - m0 == pytest.approx(aileron, rel=1e-9, abs=1e-9)
+    assert s == pytest.approx(aileron, rel=1e-9, abs=1e-9)

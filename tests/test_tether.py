@@ -88,6 +88,12 @@ def test_slack_tether_transfers_no_force():
     assert np.all(fa == 0.0) and np.all(fw == 0.0)
     fa, fw = model.end_forces(end, ZERO, length, 0.0, ZERO, RHO)
     assert np.all(fa == 0.0) and np.all(fw == 0.0)
+    # nor while it is being pulled straight: a slack segment's damper does not act (it would
+    # pull with c_t,e times the elongation rate, 5 m/s here)
+    outward = 5.0 * end / np.linalg.norm(end)
+    _, fa, fw, tension, _, _ = model.segment_forces(model.pos, model.vel, end, outward, length,
+                                                    0.0, ZERO, RHO)
+    assert np.all(tension == 0.0) and np.all(fa == 0.0) and np.all(fw == 0.0)
 
 
 def test_tether_cannot_push():
