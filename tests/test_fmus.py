@@ -182,6 +182,30 @@ def test_winch_fmu_step_response(built):
     assert res["speed"][i] == pytest.approx(2.0 * (1 - math.exp(-1.0)), rel=1e-9)
 
 
+def test_a_tether_reeled_in_to_nothing_ends_the_run_with_a_message(built):
+    """Below 1 m of tether the segments' stiffness (N_t+1) EA / l_t has no meaning (1 mm gave
+    1e10 N, 0 m a ZeroDivisionError): the tether's doStep is discarded, naming the length."""
+    from fmpy.fmi1 import FMICallException
+
+    s = Slave("short_tether", built["fmu:tether"])
+    s.instantiate()
+    fmu, refs = s.fmu, {v.name: v.valueReference for v in s.md.modelVariables}
+    fmu.setReal([refs["aircraft_x"], refs["aircraft_z"]], [100.0, -100.0])
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    length = fmu.getReal([refs["length"]])[0]
+    fmu.doStep(0.0, 0.01)  # 1.5 m left: still a tether
+    fmu.setReal([refs["reeled_out"]], [1.5 - length])
+    fmu.doStep(0.01, 0.01)
+    fmu.setReal([refs["reeled_out"]], [0.5 - length])
+    with pytest.raises(FMICallException, match="discard"):
+        fmu.doStep(0.02, 0.01)
+    assert any("tether length 0.5 m at t = 0.030 s: reeled in below 1 m" in text
+               for _, _, text in s.messages), list(s.messages)
+    s.close()
+
+
 def test_an_fmu_instantiates_again_and_again_in_one_process(built):
     """pythonfmu 0.7 over-releases the entry module's namespace at each fmi2Instantiate; the
     FMU compensates, so sequential and simultaneous instances keep working."""

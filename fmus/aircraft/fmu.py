@@ -17,7 +17,8 @@ from .model import AircraftModel, AircraftParams, Detail, Inputs, initial_state
 class Aircraft(AwesSlave):
     """Section 2.2-2.3 aircraft; the rudder can stick at a given angle (actuator fault)."""
 
-    description = "Aircraft: 6-DoF rigid wing, aerodynamics eqs (8)-(9), four rotors eqs (1)-(10)"
+    description = ("Aircraft: 6-DoF rigid wing, aerodynamics eqs (8)-(9), four rotors eqs (1)-(7), "
+                   "(10)")
 
     def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)

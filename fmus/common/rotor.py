@@ -392,7 +392,11 @@ class RotorSet:
         thrust, torque = [], []
         for om, t, v_i, (vx, vy, vz) in zip(omegas, t_tab.tolist(), vi_tab.tolist(),
                                            v_p.tolist(), strict=True):
-            spinning = om > 0.0  # a stopped rotor gives neither thrust nor torque
+            # a stopped rotor gives neither thrust nor torque (the paper's traction flight);
+            # as Omega -> 0+ in edgewise flow, T and v_i fall with Omega and eq (5)'s P / Omega
+            # tends to a finite torque, the windmilling rotor's starting torque (about -14 N m
+            # at 40 m/s), which a motor holding the rotor passes to the airframe
+            spinning = om > 0.0
             thrust.append(t if spinning else 0.0)
             torque.append(rotor_torque(t, v_i, vx, vy, vz, om, rho, prm) if spinning else 0.0)
         t1, t2, t3, t4 = thrust

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+from pythonfmu.enums import Fmi2Status
 
 from ..common.atmosphere import density
 from ..common.fmu_base import AwesSlave
 from .model import TetherModel, TetherParams, rest_length_for_tension
 
+MIN_LENGTH = 1.0  # m: shorter, the segments' stiffness (N_t+1) EA / l_t has no meaning
 SHAPE_POINTS = 10  # tether positions published for plots, whatever n_nodes is
 _SHAPE_NAMES = [f"node_{i}_{axis}" for i in range(1, SHAPE_POINTS + 1) for axis in "xyz"]
 
@@ -152,6 +154,12 @@ class Tether(AwesSlave):
         end, vel = self._end()
         wind = np.array([self.wind_x, self.wind_y, self.wind_z])
         length = self.length0 + self.reeled_out
+        end_length = length + self.reel_speed * step_size
+        if not min(length, end_length) >= MIN_LENGTH:  # NaN too
+            self.log(f"tether length {min(length, end_length):.3g} m at t = "
+                     f"{current_time + step_size:.3f} s: reeled in below {MIN_LENGTH:g} m, "
+                     "where the lumped-mass tether has no meaning", status=Fmi2Status.error)
+            return False
         mean = self.model.step(step_size, end, vel, length, self.reel_speed, wind,
                                density(-end[2]), max(1, int(self.substeps)),
                                mean_force=bool(self.average_force))
