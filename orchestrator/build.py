@@ -84,12 +84,77 @@ def _ignore(_dir: str, names: list[str]) -> list[str]:
     return [n for n in names if n == "__pycache__" or n.endswith(".pyc")]
 
 
-def rotor_table_file(cache_dir: Path) -> Path:
-    """Rotor tables for the default Table 2 parameters, solved once and cached."""
-    from fmus.common.rotor import RotorParams, TableGrid, build_tables
+_PROJECT_PACKAGES = ("fmus", "orchestrator")
 
-    key = hashlib.sha256(repr((RotorParams(), TableGrid())).encode()).hexdigest()[:12]
-    path = cache_dir / f"rotor_tables_{key}.npz"
+
+def imported_sources(start: Path, root: Path = REPO) -> list[Path]:
+    """``start`` and every project module it imports, directly or through another, at any
+    depth (imports inside functions too): relative imports and those of the packages in
+    ``root`` (fmus, orchestrator). The ``__init__.py`` of each package a module is in is listed
+    but its own imports are not followed: what is taken from it is a name it defines (the
+    version), not the modules it imports for others."""
+    import ast
+
+    found: set[Path] = set()
+    todo = [start.resolve()]
+    root = root.resolve()
+
+    def add(base: Path, dotted: str, names: list[str]) -> None:
+        module = base.joinpath(*[p for p in dotted.split(".") if p])
+        candidates = [module.with_suffix(".py"), module / "__init__.py"]
+        candidates += [module / f"{n}.py" for n in names]  # from package import submodule
+        todo.extend(c for c in candidates if c.is_file() and c not in found)
+
+    while todo:
+        path = todo.pop()
+        if path in found:
+            continue
+        found.add(path)
+        package = path.parent
+        while (package / "__init__.py").is_file():  # run before the module is
+            found.add(package / "__init__.py")
+            package = package.parent
+        if path.name == "__init__.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and node.level:
+                base = path.parent.parents[node.level - 2] if node.level > 1 else path.parent
+                add(base, node.module or "", [a.name for a in node.names])
+            elif isinstance(node, ast.ImportFrom) and node.module and \
+                    node.module.split(".")[0] in _PROJECT_PACKAGES:
+                add(root, node.module, [a.name for a in node.names])
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    if a.name.split(".")[0] in _PROJECT_PACKAGES:
+                        add(root, a.name, [])
+    return sorted(found)
+
+
+def files_digest(files: list[Path], root: Path) -> str:
+    """A digest of the names (relative to ``root``) and contents of ``files``."""
+    h = hashlib.sha256()
+    for f in sorted(files):
+        h.update(f.relative_to(root).as_posix().encode() + b"\0")
+        h.update(hashlib.sha256(f.read_bytes()).digest())
+    return h.hexdigest()
+
+
+def rotor_table_key(source: Path = FMU_SOURCE) -> str:
+    """Cache key of the default rotor tables: the parameters and grid they are solved for and
+    the code that solves them (fmus/common/rotor.py and what it imports, under ``source``)."""
+    from fmus.common.rotor import RotorParams, TableGrid
+
+    code = files_digest(imported_sources(source / "common" / "rotor.py", source.parent),
+                        source.parent)
+    return hashlib.sha256(repr((RotorParams(), TableGrid(), code)).encode()).hexdigest()[:12]
+
+
+def rotor_table_file(cache_dir: Path) -> Path:
+    """Rotor tables for the default Table 2 parameters, solved once and cached (by
+    :func:`rotor_table_key`: a change to the solver's code solves them again)."""
+    from fmus.common.rotor import RotorParams, build_tables
+
+    path = cache_dir / f"rotor_tables_{rotor_table_key()}.npz"
     if not path.exists():
         cache_dir.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp.npz")
