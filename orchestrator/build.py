@@ -6,17 +6,21 @@ eqs (2)-(4) at build time. pythonfmu imports an FMU's entry module by name into 
 interpreter, so two FMUs whose modules share a name would share code. The generated entry module
 is therefore named after a hash of everything the FMU bundles, and it loads the bundled package
 under a private name of the same hash: variants of a subsystem built from different code never
-collide, and an FMU always runs its own code.
+collide, and an FMU always runs its own code. A build records what it was made from in its
+folder's manifest.json, which :func:`staleness` compares with the sources by content.
 """
 
 from __future__ import annotations
 
+import ast
 import hashlib
+import json
 import re
 import shutil
 import sys
 import tempfile
 import zipfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -93,8 +97,6 @@ def imported_sources(start: Path, root: Path = REPO) -> list[Path]:
     ``root`` (fmus, orchestrator). The ``__init__.py`` of each package a module is in is listed
     but its own imports are not followed: what is taken from it is a name it defines (the
     version), not the modules it imports for others."""
-    import ast
-
     found: set[Path] = set()
     todo = [start.resolve()]
     root = root.resolve()
@@ -116,7 +118,7 @@ def imported_sources(start: Path, root: Path = REPO) -> list[Path]:
             package = package.parent
         if path.name == "__init__.py":
             continue
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        for node in _import_statements(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.ImportFrom) and node.level:
                 base = path.parent.parents[node.level - 2] if node.level > 1 else path.parent
                 add(base, node.module or "", [a.name for a in node.names])
@@ -128,6 +130,19 @@ def imported_sources(start: Path, root: Path = REPO) -> list[Path]:
                     if a.name.split(".")[0] in _PROJECT_PACKAGES:
                         add(root, a.name, [])
     return sorted(found)
+
+
+def _import_statements(tree: ast.Module) -> Iterator[ast.Import | ast.ImportFrom]:
+    """The import statements of a module, also those in functions, classes, if and try blocks
+    (statements only: four times quicker than ast.walk, which visits every expression too)."""
+    stack: list[ast.AST] = list(tree.body)
+    while stack:
+        node = stack.pop()
+        if isinstance(node, ast.Import | ast.ImportFrom):
+            yield node
+            continue
+        for block in ("body", "orelse", "finalbody", "handlers", "cases"):
+            stack.extend(getattr(node, block, None) or ())
 
 
 def files_digest(files: list[Path], root: Path) -> str:
@@ -374,10 +389,81 @@ def pack_ssp(ssd: Path, fmu_dir: Path, dest: Path) -> Path:
     return target
 
 
-def build_all(build_dir: Path | None = None) -> dict[str, list[Path]]:
-    """Build every FMU and pack every .ssd of ssp/ into an .ssp archive."""
+MANIFEST = "manifest.json"  # in the build folder: what its outputs were built from
+_MANIFEST_FORMAT = 1
+
+
+def build_inputs(root: Path = REPO) -> list[Path]:
+    """Every file a build of the project at ``root`` reads: all files of fmus/ and ssp/ (but
+    bytecode), and the orchestrator modules the builder runs: build.py and what it imports
+    (ssp.py and master.py rewrite the parameter sets, __init__.py gives the version)."""
+    files = {p for folder in (root / "fmus", root / "ssp") for p in folder.rglob("*")
+             if p.is_file() and "__pycache__" not in p.parts and p.suffix != ".pyc"}
+    files.update(imported_sources(root / "orchestrator" / "build.py", root))
+    return sorted(files)
+
+
+def manifest(root: Path = REPO) -> dict:
+    """What a build of the project at ``root`` is made from: the content digest of every input
+    file (by path relative to ``root``) and the pythonfmu version that packs the FMUs."""
+    root = root.resolve()
+    return {"format": _MANIFEST_FORMAT, "pythonfmu": pythonfmu.__version__,
+            "files": {f.relative_to(root).as_posix(): hashlib.sha256(f.read_bytes()).hexdigest()
+                      for f in build_inputs(root)}}
+
+
+def build_outputs(build_dir: Path, root: Path = REPO) -> dict[str, list[Path]]:
+    """The files a build writes into ``build_dir``: an FMU per :data:`FMUS`, an .ssp per .ssd."""
+    return {"fmus": [build_dir / "fmus" / f"{s.name}.fmu" for s in FMUS],
+            "ssp": [build_dir / "ssp" / f"{s.stem}.ssp"
+                    for s in sorted((root / "ssp").glob("*.ssd"))]}
+
+
+def staleness(build_dir: Path | None = None, root: Path = REPO) -> str:
+    """Why ``build_dir`` (default build/) needs a build of the project at ``root``, as one
+    line ('fmus/winch/model.py changed'), or '' when it is up to date: its manifest records
+    the inputs of the current sources (by content, so a checkout that only touches files keeps
+    it up to date) and the pythonfmu version in use, and every output is there."""
     build_dir = build_dir or BUILD_DIR
+    return _difference(_recorded(build_dir), manifest(root), build_dir, root)
+
+
+def _recorded(build_dir: Path) -> dict | None:
+    try:
+        recorded = json.loads((build_dir / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return recorded if isinstance(recorded, dict) else None
+
+
+def _difference(recorded: dict | None, current: dict, build_dir: Path, root: Path) -> str:
+    if recorded is None or recorded.get("format") != current["format"] \
+            or not isinstance(recorded.get("files"), dict):
+        return f"no complete build in {build_dir}"
+    if recorded.get("pythonfmu") != current["pythonfmu"]:
+        return f"built with pythonfmu {recorded.get('pythonfmu')}, {current['pythonfmu']} in use"
+    old, new = recorded["files"], current["files"]
+    changes = [f"{name} {what}" for name, what in sorted(
+        [(n, "removed") for n in old.keys() - new.keys()]
+        + [(n, "added") for n in new.keys() - old.keys()]
+        + [(n, "changed") for n in old.keys() & new.keys() if old[n] != new[n]])]
+    if changes:
+        more = len(changes) - 1
+        return changes[0] + (f" (and {more} more file{'s' * (more > 1)})" if more else "")
+    missing = [p for paths in build_outputs(build_dir, root).values() for p in paths
+               if not p.is_file()]
+    return f"{missing[0]} missing" if missing else ""
+
+
+def build_all(build_dir: Path | None = None) -> dict[str, list[Path]]:
+    """Build every FMU and pack every .ssd of ssp/ into an .ssp archive, then record what they
+    were built from in the folder's manifest (:func:`staleness` compares against it)."""
+    build_dir = build_dir or BUILD_DIR
+    inputs = manifest()  # before building: a file edited during the build makes it stale
+    (build_dir / MANIFEST).unlink(missing_ok=True)  # a build cut off leaves it stale
     fmus = build_fmus(build_dir / "fmus")
     ssps = [pack_ssp(s, build_dir / "fmus", build_dir / "ssp")
             for s in sorted(SSP_SOURCE.glob("*.ssd"))]
+    (build_dir / MANIFEST).write_text(json.dumps(inputs, indent=1, sort_keys=True) + "\n",
+                                      encoding="utf-8")
     return {"fmus": fmus, "ssp": ssps}

@@ -25,7 +25,7 @@ import numpy as np
 
 from . import scenario as scen
 from . import ssp
-from .build import BUILD_DIR, SSP_SOURCE, build_all
+from .build import BUILD_DIR, SSP_SOURCE, build_all, staleness
 from .master import (
     FmuTerminated,
     Master,
@@ -196,16 +196,6 @@ class RunResult:
     options: RunOptions | None = None  # what it ran with
 
 
-def _stale(target: Path) -> bool:
-    """Whether ``target`` is older than the FMU sources, the SSP sources or the builder."""
-    if not target.exists():
-        return True
-    sources = [p for folder in (Path(__file__).parent.parent / "fmus", SSP_SOURCE)
-               for p in folder.rglob("*") if p.is_file() and "__pycache__" not in p.parts]
-    newest = max(p.stat().st_mtime for p in [*sources, Path(__file__).with_name("build.py")])
-    return target.stat().st_mtime < newest
-
-
 def variant_with_file(variant: str, structure: str | os.PathLike) -> UsageError:
     """The error for a variant given beside a structure file."""
     return UsageError(f"--variant {variant}: a structure file is given too ({structure}); a "
@@ -213,7 +203,8 @@ def variant_with_file(variant: str, structure: str | os.PathLike) -> UsageError:
 
 
 def resolve_structure(opt: RunOptions) -> Path:
-    """The structure file to run, building FMUs and archives first when they are missing."""
+    """The structure file to run, building FMUs and archives first when they are missing or
+    out of date (:func:`~orchestrator.build.staleness`)."""
     if opt.structure:
         if opt.variant != DEFAULT_VARIANT:
             raise variant_with_file(opt.variant, opt.structure)
@@ -222,8 +213,9 @@ def resolve_structure(opt: RunOptions) -> Path:
     if not (SSP_SOURCE / f"{opt.variant}.ssd").exists():
         names = ", ".join(sorted(p.stem for p in SSP_SOURCE.glob("*.ssd")))
         raise UsageError(f"--variant {opt.variant}: no such variant (available: {names})")
-    if _stale(target):
-        print("building FMUs and SSP archives (awes-cosim build) ...", flush=True)
+    reason = staleness(BUILD_DIR)
+    if reason:
+        print(f"building FMUs and SSP archives (awes-cosim build; {reason}) ...", flush=True)
         build_all()
     return target
 
