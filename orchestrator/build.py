@@ -8,13 +8,20 @@ is therefore named after a hash of everything the FMU bundles, and it loads the 
 under a private name of the same hash: variants of a subsystem built from different code never
 collide, and an FMU always runs its own code. A build records what it was made from in its
 folder's manifest.json, which :func:`staleness` compares with the sources by content.
+
+Builds may run at once (two runs that find the build stale, two users of one checkout): every
+output is written to a temporary file of its own in its folder and moved into place complete,
+and :func:`build_all` holds a lock on the build folder from its staleness check to its
+manifest, so a second build waits for the first and then finds the folder up to date.
 """
 
 from __future__ import annotations
 
 import ast
+import contextlib
 import hashlib
 import json
+import os
 import re
 import shutil
 import sys
@@ -82,6 +89,26 @@ from {alias}.{package}.fmu import {cls} as _Model  # noqa: E402
 class {cls}(_Model):
     """{name} FMU of awes-cosim (build {tag})."""
 '''
+
+
+@contextlib.contextmanager
+def _replacing(target: Path, suffix: str = ".tmp") -> Iterator[Path]:
+    """A new temporary file beside ``target``, named for this writer alone, to write; moved
+    onto ``target`` complete (os.replace) when the block ends, removed if it raises. A reader
+    sees the old file or the new one, never a part of either."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix, dir=target.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        mask = os.umask(0o022)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)  # mkstemp's file is private; outputs are shared as usual
+        os.replace(tmp, target)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def _ignore(_dir: str, names: list[str]) -> list[str]:
@@ -171,10 +198,8 @@ def rotor_table_file(cache_dir: Path) -> Path:
 
     path = cache_dir / f"rotor_tables_{rotor_table_key()}.npz"
     if not path.exists():
-        cache_dir.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp.npz")
-        build_tables(RotorParams()).save(tmp)
-        tmp.replace(path)
+        with _replacing(path, suffix=".tmp.npz") as tmp:  # numpy adds .npz to other names
+            build_tables(RotorParams()).save(tmp)
     return path
 
 
@@ -211,13 +236,16 @@ def build_fmu(spec: FmuSpec, dest: Path, cache_dir: Path | None = None,
         entry = stage / f"{spec.name}_{tag}.py"
         entry.write_text(_ENTRY.format(name=spec.name, alias=alias, package=spec.package,
                                        cls=spec.cls, tag=tag))
-        target = dest / f"{spec.name}.fmu"
+        staged = stage / "out" / f"{spec.name}.fmu"  # completed here, then put in place
         try:
-            FmuBuilder.build_FMU(entry, dest=target, project_files=[pkg],
+            FmuBuilder.build_FMU(entry, dest=staged, project_files=[pkg],
                                  canGetAndSetFMUstate=True, canSerializeFMUstate=True)
         finally:
             _forget(entry, alias)
-        _document(target, source / spec.package, spec.rotor_tables)
+        _document(staged, source / spec.package, spec.rotor_tables)
+        target = dest / f"{spec.name}.fmu"
+        with _replacing(target) as tmp:
+            shutil.copyfile(staged, tmp)
     return target
 
 
@@ -369,10 +397,8 @@ def pack_ssp(ssd: Path, fmu_dir: Path, dest: Path) -> Path:
     from .ssp import referenced_files
 
     sets = parameter_sets_in_fmu_units(ssd, fmu_dir)
-    dest.mkdir(parents=True, exist_ok=True)
     target = dest / f"{ssd.stem}.ssp"
-    tmp = target.with_suffix(".ssp.tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+    with _replacing(target) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.write(ssd, "SystemStructure.ssd")
         for ref in referenced_files(ssd):
             if ref in sets:
@@ -385,7 +411,6 @@ def pack_ssp(ssd: Path, fmu_dir: Path, dest: Path) -> Path:
             if not source.exists():
                 raise FileNotFoundError(f"{ssd}: referenced file {ref} not found at {source}")
             zf.write(source, ref)
-    tmp.replace(target)
     return target
 
 
@@ -455,15 +480,57 @@ def _difference(recorded: dict | None, current: dict, build_dir: Path, root: Pat
     return f"{missing[0]} missing" if missing else ""
 
 
-def build_all(build_dir: Path | None = None) -> dict[str, list[Path]]:
-    """Build every FMU and pack every .ssd of ssp/ into an .ssp archive, then record what they
-    were built from in the folder's manifest (:func:`staleness` compares against it)."""
+@dataclass(frozen=True)
+class Built:
+    """What :func:`build_all` left in a build folder."""
+
+    fmus: list[Path]
+    ssp: list[Path]
+    reason: str  # why it built ('forced' or as :func:`staleness` says); '' when up to date
+
+
+LOCK = ".build.lock"  # in the build folder, held by build_all
+
+
+@contextlib.contextmanager
+def _only_build_in(build_dir: Path) -> Iterator[None]:
+    """Hold an flock on build_dir/.build.lock: another build of the folder, in any process,
+    waits until this one is done (saying so on stderr). Without fcntl there is no lock."""
+    build_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    fd = os.open(build_dir / LOCK, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            print(f"waiting for the build running in {build_dir} ...", file=sys.stderr,
+                  flush=True)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def build_all(build_dir: Path | None = None, force: bool = False) -> Built:
+    """Build every FMU and pack every .ssd of ssp/ into an .ssp archive when the build folder
+    is out of date (:func:`staleness`) or ``force``, then record what they were built from in
+    the folder's manifest. Holds the folder's lock throughout, from the check on."""
     build_dir = build_dir or BUILD_DIR
-    inputs = manifest()  # before building: a file edited during the build makes it stale
-    (build_dir / MANIFEST).unlink(missing_ok=True)  # a build cut off leaves it stale
-    fmus = build_fmus(build_dir / "fmus")
-    ssps = [pack_ssp(s, build_dir / "fmus", build_dir / "ssp")
-            for s in sorted(SSP_SOURCE.glob("*.ssd"))]
-    (build_dir / MANIFEST).write_text(json.dumps(inputs, indent=1, sort_keys=True) + "\n",
-                                      encoding="utf-8")
-    return {"fmus": fmus, "ssp": ssps}
+    with _only_build_in(build_dir):
+        inputs = manifest()  # before building: a file edited during the build makes it stale
+        reason = _difference(_recorded(build_dir), inputs, build_dir, REPO)
+        if force and not reason:
+            reason = "forced"
+        if reason:
+            (build_dir / MANIFEST).unlink(missing_ok=True)  # a build cut off leaves it stale
+            build_fmus(build_dir / "fmus")
+            for ssd in sorted(SSP_SOURCE.glob("*.ssd")):
+                pack_ssp(ssd, build_dir / "fmus", build_dir / "ssp")
+            with _replacing(build_dir / MANIFEST) as tmp:
+                tmp.write_text(json.dumps(inputs, indent=1, sort_keys=True) + "\n",
+                               encoding="utf-8")
+        return Built(**build_outputs(build_dir), reason=reason)

@@ -130,6 +130,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     b = sub.add_parser("build", help="build all FMUs and .ssp archives into build/")
     b.add_argument("--out", metavar="DIR", help="build folder (default build/)")
+    b.add_argument("--force", action="store_true",
+                   help="build even when the folder is up to date with its sources")
     r = sub.add_parser("run", help="run a system structure (default: the reference scenario: "
                                    "12 m/s, rudder stuck at 0 deg at 35 s, AFTC on, 70 s)")
     _add_run_options(r)
@@ -240,10 +242,13 @@ def _build(args: argparse.Namespace) -> int:
 
     if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
         raise UsageError(f"--out {args.out}: exists and is not a folder")
-    out = build_all(Path(args.out) if args.out else BUILD_DIR)
-    for kind in ("fmus", "ssp"):
-        for p in out[kind]:
-            print(p)
+    folder = Path(args.out) if args.out else BUILD_DIR
+    out = build_all(folder, force=args.force)
+    if not out.reason:
+        print(f"{folder}: up to date with its sources, nothing to build (--force builds again)",
+              file=sys.stderr)
+    for p in [*out.fmus, *out.ssp]:
+        print(p)
     return 0
 
 

@@ -1,10 +1,17 @@
-"""The build (orchestrator/build.py): what its caches and staleness check follow."""
+"""The build (orchestrator/build.py): its caches, its staleness check, builds at once."""
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import shutil
+import subprocess
+import sys
+import zipfile
+
+import pytest
+from fmpy.validation import validate_fmu
 
 from orchestrator import build
 
@@ -85,3 +92,81 @@ def test_the_staleness_check_follows_contents_files_and_pythonfmu(built, tmp_pat
         assert build.staleness(folder, root) == f"no complete build in {folder}"
     (folder / build.MANIFEST).unlink()
     assert build.staleness(folder, root) == f"no complete build in {folder}"
+
+
+def _sound_fmu(data: bytes, label: str, tmp_path) -> None:
+    with zipfile.ZipFile(io.BytesIO(data)) as zf:
+        assert zf.testzip() is None, label
+    path = tmp_path / "checked.fmu"
+    path.write_bytes(data)
+    assert validate_fmu(str(path)) == [], label
+
+
+def test_two_builds_into_one_folder_at_once_both_succeed_with_sound_archives(tmp_path):
+    """Two `awes-cosim build --out DIR` started together: the second waits for the first's
+    lock and then finds the folder up to date; both exit 0, and every FMU and archive, the
+    FMUs inside the archives too, is a sound zip that fmpy validates."""
+    out = tmp_path / "build"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(build.REPO), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    command = [sys.executable, "-m", "orchestrator.cli", "build", "--out", str(out)]
+    procs = [subprocess.Popen(command, cwd=tmp_path, env=env, text=True,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE) for _ in range(2)]
+    results = [p.communicate(timeout=900) for p in procs]
+    for p, (stdout, stderr) in zip(procs, results, strict=True):
+        assert p.returncode == 0, stdout + stderr
+        assert stdout.split() == [str(x) for x in [*build.build_outputs(out)["fmus"],
+                                                   *build.build_outputs(out)["ssp"]]]
+    waited = [stderr for _, stderr in results if "up to date" in stderr]
+    assert len(waited) == 1, results  # one built, the other found its build
+    assert "waiting for the build running in" in waited[0]
+    assert build.staleness(out) == ""
+    assert sorted(p.name for p in out.rglob("*") if ".tmp" in p.name) == []
+    for fmu in build.build_outputs(out)["fmus"]:
+        _sound_fmu(fmu.read_bytes(), str(fmu), tmp_path)
+    for archive in build.build_outputs(out)["ssp"]:
+        with zipfile.ZipFile(archive) as zf:
+            assert zf.testzip() is None, archive
+            inner = [n for n in zf.namelist() if n.endswith(".fmu")]
+            assert len(inner) == len(build.FMUS), archive
+            for name in inner:
+                _sound_fmu(zf.read(name), f"{archive}!{name}", tmp_path)
+
+
+def test_an_up_to_date_folder_is_built_again_only_when_forced(tmp_path):
+    """build_all on an up-to-date folder touches nothing; with force it replaces every output."""
+    out = tmp_path / "build"
+    assert build.build_all(out).reason == f"no complete build in {out}"
+    outputs = [*build.build_outputs(out)["fmus"], *build.build_outputs(out)["ssp"]]
+    files = {p: p.stat().st_ino for p in outputs}
+    again = build.build_all(out)
+    assert again.reason == "" and [*again.fmus, *again.ssp] == outputs
+    assert {p: p.stat().st_ino for p in outputs} == files
+    assert build.build_all(out, force=True).reason == "forced"
+    assert all(p.stat().st_ino != files[p] for p in outputs)
+    assert build.staleness(out) == ""
+
+
+def test_a_failed_pack_keeps_the_archive_it_would_replace(built, tmp_path, monkeypatch):
+    """An .ssp is written to a temporary file and moved into place complete: packing that fails
+    half-way (the disk full at the third FMU) leaves the previous archive as it was, and no
+    temporary file."""
+    dest = tmp_path / "out"
+    fmus = built["fmu:winch"].parent
+    ssd = build.SSP_SOURCE / "SystemStructure.ssd"
+    packed = build.pack_ssp(ssd, fmus, dest)
+    before = packed.read_bytes()
+    write = zipfile.ZipFile.write
+    written = []
+
+    def full_disk(self, filename, arcname=None, *args, **kwargs):
+        written.append(arcname)
+        if len(written) == 4:  # the structure, then FMUs
+            raise OSError(28, "No space left on device")
+        return write(self, filename, arcname, *args, **kwargs)
+
+    monkeypatch.setattr(zipfile.ZipFile, "write", full_disk)
+    with pytest.raises(OSError, match="No space left"):
+        build.pack_ssp(ssd, fmus, dest)
+    assert packed.read_bytes() == before
+    assert [p.name for p in dest.iterdir()] == [packed.name]
