@@ -26,6 +26,7 @@ import re
 import shutil
 import sys
 import tempfile
+import uuid
 import zipfile
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -68,6 +69,7 @@ same interpreter can shadow it (see orchestrator/build.py).
 
 import importlib.util
 import sys
+import uuid
 from pathlib import Path
 
 # pythonfmu 0.7's wrapper releases one reference too many to this module's namespace when it looks
@@ -88,7 +90,16 @@ from {alias}.{package}.fmu import {cls} as _Model  # noqa: E402
 
 class {cls}(_Model):
     """{name} FMU of awes-cosim (build {tag})."""
+
+    version = "{version}"
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__(**kwargs)
+        self.guid = uuid.UUID("{guid}")  # the build's, where pythonfmu draws a uuid1
 '''
+
+# uuid5 namespace of the FMUs' guids: the same sources give the same guid in any build
+GUID_NAMESPACE = uuid.uuid5(uuid.NAMESPACE_URL, "urn:awes-cosim:fmu")
 
 
 @contextlib.contextmanager
@@ -234,8 +245,9 @@ def build_fmu(spec: FmuSpec, dest: Path, cache_dir: Path | None = None,
         tag = _digest(pkg)
         alias = f"awes_fmus_{tag}"
         entry = stage / f"{spec.name}_{tag}.py"
+        version, guid = _identity(entry.stem, tag)
         entry.write_text(_ENTRY.format(name=spec.name, alias=alias, package=spec.package,
-                                       cls=spec.cls, tag=tag))
+                                       cls=spec.cls, tag=tag, version=version, guid=guid))
         staged = stage / "out" / f"{spec.name}.fmu"  # completed here, then put in place
         try:
             FmuBuilder.build_FMU(entry, dest=staged, project_files=[pkg],
@@ -247,6 +259,19 @@ def build_fmu(spec: FmuSpec, dest: Path, cache_dir: Path | None = None,
         with _replacing(target) as tmp:
             shutil.copyfile(staged, tmp)
     return target
+
+
+def _identity(stem: str, tag: str) -> tuple[str, uuid.UUID]:
+    """The model description's version ('0.1.0+3d79832164': the package version and the hash
+    of what the FMU bundles) and guid: a uuid5 of the entry module's name (FMU and hash), that
+    version, the pythonfmu version and this builder's code, which make the rest of the FMU. A
+    rebuild of the same sources keeps both; any change to the FMU gives a new guid."""
+    from . import __version__
+
+    version = f"{__version__}+{tag}"
+    builder = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:16]
+    return version, uuid.uuid5(GUID_NAMESPACE, " ".join(
+        (stem, version, f"pythonfmu-{pythonfmu.__version__}", f"builder-{builder}")))
 
 
 def _document(fmu: Path, package: Path, aero: bool) -> None:
@@ -291,10 +316,11 @@ def _document(fmu: Path, package: Path, aero: bool) -> None:
         for v in md.modelVariables)
     body = "\n".join(f"<h2>{html.escape(title)}</h2>\n<pre>{html.escape(text)}</pre>"
                      for title, text in sections)
+    release = html.escape(md.version or __version__)  # version+hash of this build
     page = f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>{html.escape(md.modelName)}</title></head><body>
 <h1>{html.escape(md.description or md.modelName)}</h1>
-<p>FMI 2.0 co-simulation FMU of awes-cosim {__version__}, made with {html.escape(
+<p>FMI 2.0 co-simulation FMU of awes-cosim {release}, made with {html.escape(
         md.generationTool or "")}. It runs CPython inside the host: the target needs Python 3.11
 with numpy (the FMU bundles its own code, pythonfmu and data). Equation numbers refer to the
 paper <i>Fault Tolerant Flight Control for the Traction Phase of Pumping Airborne Wind Energy

@@ -395,8 +395,9 @@ def bundle(path: str | os.PathLike, fmu_dirs: list[Path] | None = None,
 def content_digest(archive: bytes) -> str:
     """A digest of what an .ssp archive runs: every member's name and content, FMUs opened
     member by member, without the build stamps of their model descriptions (guid,
-    generationDateAndTime), so rebuilding unchanged code keeps it and any change to code, data,
-    parameter sets or structure changes it."""
+    generationDateAndTime, which other tools change at every export; this project's builds keep
+    the guid for the same code and write no time), so rebuilding unchanged code keeps it and any
+    change to code, data, parameter sets or structure changes it."""
     import hashlib
     import re
 

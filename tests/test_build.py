@@ -8,12 +8,14 @@ import os
 import shutil
 import subprocess
 import sys
+import uuid
 import zipfile
 
+import fmpy
 import pytest
 from fmpy.validation import validate_fmu
 
-from orchestrator import build
+from orchestrator import __version__, build
 
 
 def _copy_sources(tmp_path):
@@ -170,3 +172,27 @@ def test_a_failed_pack_keeps_the_archive_it_would_replace(built, tmp_path, monke
         build.pack_ssp(ssd, fmus, dest)
     assert packed.read_bytes() == before
     assert [p.name for p in dest.iterdir()] == [packed.name]
+
+
+def test_a_rebuild_keeps_guid_and_version_and_changed_code_changes_them(built, ideal_winch,
+                                                                         tmp_path):
+    """Two builds of the same sources (and the project's build) describe the FMU with the same
+    guid (a uuid5) and version (package version + the hash of what it bundles, as its entry
+    module is named), without a generation time; a winch built from changed code has another
+    guid and version. fmpy still finds no problem."""
+    spec = next(s for s in build.FMUS if s.name == "winch")
+    fmus = [build.build_fmu(spec, tmp_path / "a"), build.build_fmu(spec, tmp_path / "b"),
+            built["fmu:winch"]]
+    mds = [fmpy.read_model_description(str(p)) for p in fmus]
+    assert len({md.guid for md in mds}) == 1 and len({md.version for md in mds}) == 1
+    with zipfile.ZipFile(fmus[0]) as zf:
+        entry = zf.read("resources/slavemodule.txt").decode()
+        page = zf.read("documentation/index.html").decode()
+    assert entry.startswith("winch_")
+    assert mds[0].version == f"{__version__}+{entry.removeprefix('winch_')}"
+    assert f"FMU of awes-cosim {mds[0].version}," in page
+    assert str(uuid.UUID(mds[0].guid)) == mds[0].guid
+    assert mds[0].generationDateAndTime is None
+    assert validate_fmu(str(fmus[0])) == []
+    variant = fmpy.read_model_description(str(ideal_winch))
+    assert variant.guid != mds[0].guid and variant.version != mds[0].version

@@ -265,7 +265,8 @@ def test_a_bundle_is_one_archive_with_the_replaced_fmu_and_every_parameter_set(
 
 def test_the_content_digest_follows_what_runs_not_when_it_was_packed(built, ideal_winch,
                                                                     tmp_path):
-    """Two bundles of one system (zip times differ) and a rebuilt FMU (new guid and build time)
+    """Two bundles of one system (zip times differ) and an FMU exported again with a new guid
+    and build time (as other tools do; this project's builds keep the guid and write no time)
     digest alike; a changed parameter value or a replaced FMU does not."""
     source = SSP_SOURCE / "SystemStructure.ssd"
     first = ssp.bundle(source, [BUILD_DIR / "fmus"])
@@ -278,10 +279,9 @@ def test_the_content_digest_follows_what_runs_not_when_it_was_packed(built, idea
         for item in src.infolist():
             data = src.read(item)
             if item.filename == "modelDescription.xml":
-                data = re.sub(rb'guid="[^"]*"', b'guid="{00000000-1111-2222-3333-444444444444}"',
-                              data)
-                data = re.sub(rb'generationDateAndTime="[^"]*"',
-                              b'generationDateAndTime="2030-01-01T00:00:00Z"', data)
+                data, n = re.subn(rb'guid="[^"]*"', b'guid="{00000000-1111-2222-3333-4444'
+                                  b'44444444}" generationDateAndTime="2030-01-01T00:00:00Z"', data)
+                assert n == 1
             dst.writestr(item.filename, data)
     assert ssp.content_digest(ssp.bundle(source, [BUILD_DIR / "fmus"], {"winch": rebuilt})) \
         == ssp.content_digest(first)

@@ -1,6 +1,8 @@
 """A pythonfmu slave with what FMI tools expect and pythonfmu 0.7 leaves out.
 
 * Every variable carries a unit and a description; the model description gets UnitDefinitions.
+* The model description has no generationDateAndTime (optional in FMI 2.0): a rebuild of the
+  same code describes it alike (the build sets a guid and version that follow the code).
 * ModelStructure lists every output under Outputs and InitialUnknowns (``fmpy validate`` wants
   the latter). Outputs change only in doStep, so Outputs declare no direct feedthrough
   (``dependencies=""``); in initialization mode they may depend on every known, which the
@@ -339,6 +341,7 @@ class AwesSlave(Fmi2Slave):
     # ------------------------------------------------------------------ model description
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
         root = super().to_xml(model_options or {})
+        root.attrib.pop("generationDateAndTime", None)
         variables = root.find("ModelVariables")
         index = {}
         for i, sv in enumerate(variables.findall("ScalarVariable")):
