@@ -23,20 +23,23 @@ def _start(v: ScalarVariable) -> str:
 
 
 def _fmu_table(md: ModelDescription) -> list[str]:
-    rows = [(v.name, v.causality, v.type, ssp.unit_of(v) or "", _start(v), _range(v),
-             v.description or "")
+    rows = [(v.name, v.causality, v.variability or "", v.type, ssp.unit_of(v) or "", _start(v),
+             _range(v), v.description or "")
             for v in md.modelVariables]
-    head = ("variable", "causality", "type", "unit", "start", "range", "description")
-    w = [max(len(r[i]) for r in [head, *rows]) for i in range(6)]
+    head = ("variable", "causality", "variability", "type", "unit", "start", "range",
+            "description")
+    w = [max(len(r[i]) for r in [head, *rows]) for i in range(7)]
     cs = md.coSimulation
     caps = [] if cs is None else ["  co-simulation: " + ", ".join(
         f"{what} {'yes' if ok else 'no'}" for what, ok in (
             ("variable step", cs.canHandleVariableCommunicationStepSize),
             ("saves its state", cs.canGetAndSetFMUstate),
             ("serializes it", cs.canSerializeFMUstate)))]
-    return [f"{md.modelName} (FMI {md.fmiVersion}, {md.generationTool}): {md.description or ''}",
-            *caps] + [f"  {r[0]:{w[0]}s}  {r[1]:{w[1]}s}  {r[2]:{w[2]}s}  {r[3]:{w[3]}s}  "
-                 f"{r[4]:>{w[4]}s}  {r[5]:{w[5]}s}  {r[6]}".rstrip() for r in [head, *rows]]
+    version = f" {md.version}" if getattr(md, "version", None) else ""
+    return [f"{md.modelName}{version} (FMI {md.fmiVersion}, {md.generationTool}): "
+            f"{md.description or ''}", *caps] + [
+        f"  {r[0]:{w[0]}s}  {r[1]:{w[1]}s}  {r[2]:{w[2]}s}  {r[3]:{w[3]}s}  {r[4]:{w[4]}s}  "
+        f"{r[5]:>{w[5]}s}  {r[6]:{w[6]}s}  {r[7]}".rstrip() for r in [head, *rows]]
 
 
 def _range(v: ScalarVariable) -> str:

@@ -460,6 +460,10 @@ def test_inspect_lists_components_connections_parameters_and_variables(built):
         assert text in out.stdout
     fmu = cli("inspect", str(built["fmu:winch"]))
     assert "speed_ref" in fmu.stdout and "input" in fmu.stdout and "m/s" in fmu.stdout
+    assert re.search(r"^  tau +parameter +fixed +Real +s ", fmu.stdout, re.M), fmu.stdout
+    assert re.search(r"^\S+ 0\.1\.0\+\w+ \(FMI 2\.0", fmu.stdout), fmu.stdout  # its version
+    tunable = cli("inspect", str(built["fmu:controller"])).stdout
+    assert re.search(r"^  force_ref +parameter +tunable +Real +N ", tunable, re.M), tunable
     assert "co-simulation: variable step yes, saves its state yes, serializes it yes" in fmu.stdout
 
 
