@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .cli import add_cluster_options, add_study_options, positive
+from .cli import add_cluster_options, add_study_options, add_timeout_option, positive
 from .parallel import (
     ClusterError,
     EnvironmentMismatch,
@@ -43,7 +43,7 @@ from .parallel import (
     share_system,
     system_archive,
 )
-from .simulation import Branches
+from .simulation import TIMED_OUT, Branches
 from .ssp import content_digest, parse_replacements
 from .summary import Columns, distance_to_reference
 
@@ -117,12 +117,14 @@ OWNED = {"wind.mean_speed": "drawn in --wind-min..--wind-max", "wind.seed": "dra
 
 def pair_task(archive: bytes | SystemRef, run: int, choice: dict, stop_time: float,
               fault_after: float, no_aftc_too: bool, overrides: tuple[str, ...] = (),
-              expected: dict[str, str] | None = None) -> dict:
+              expected: dict[str, str] | None = None, timeout: float | None = None) -> dict:
     """Worker task: the no-fault run, then the fault run(s) of one campaign row (on a worker
-    whose environment is ``expected``, or it raises and the row is a 'task failed' row)."""
+    whose environment is ``expected``, or it raises and the row is a 'task failed' row);
+    ``timeout``: each run's wall-clock limit (the no-fault run with its AFTC branch is one)."""
     check_environment(expected)
     common = {"wind": choice["wind_mps"], "seed": choice["seed"], "stop_time": stop_time,
-              "plots": False, "keep_files": False, "overrides": list(overrides)}
+              "plots": False, "keep_files": False, "overrides": list(overrides),
+              "timeout": timeout}
     row = {"run": run, **choice}
     fault = {"fault": "rudder-stuck", "fault_value_deg": choice.get("fault_value_deg", 0.0)}
 
@@ -173,6 +175,12 @@ def pair_task(archive: bytes | SystemRef, run: int, choice: dict, stop_time: flo
 TASK_FAILED = "task failed"  # status of a row whose Dask task raised (a lost worker, say)
 
 
+def _recompute(status: str) -> bool:
+    """Whether a resumed campaign computes a row of this status again: its task raised, or one
+    of its runs timed out (the machine's speed, not the row's physics)."""
+    return status.startswith(TASK_FAILED) or f": {TIMED_OUT}: " in status
+
+
 def _row_run(r: dict) -> int | None:
     """A table row's run number, or None for a row that is not whole: cut off (a field missing
     or the file's last line without its newline: a full disk, a killed job), or with extra
@@ -197,7 +205,7 @@ def _read_done(path: Path, rewrite: bool = True) -> dict[int, dict]:
     reader = csv.DictReader(lines[:-1] if cut else lines)
     rows = list(reader)
     whole = {i: r for r in rows if (i := _row_run(r)) is not None}
-    kept = {i: r for i, r in whole.items() if not r.get("status", "").startswith(TASK_FAILED)}
+    kept = {i: r for i, r in whole.items() if not _recompute(r.get("status", ""))}
     for r in kept.values():
         r.setdefault("fault_value_deg", "0")  # a table of a version that stuck it at 0 only
     if rewrite and (len(kept) < len(rows) or cut or reader.fieldnames != FIELDS):
@@ -273,7 +281,8 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                  no_aftc_too: bool = False, progress: bool = True, structure: str | None = None,
                  replace: tuple[str, ...] = (), overrides: tuple[str, ...] = (),
                  fault_value_max: float = 0.0, scheduler_file: str | None = None,
-                 log: Callable[[str], None] = print) -> list[dict]:
+                 log: Callable[[str], None] = print, timeout: float | None = None
+                 ) -> list[dict]:
     """Run (or resume) a campaign; rows stream into ``out/campaign.csv``. Returns every row the
     table holds (also rows beyond ``runs`` from an earlier, larger call), as the summary and plot
     describe them; a resume is announced through ``log``.
@@ -283,6 +292,8 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
     the built reference one;
     ``overrides`` (--set COMPONENT.PARAMETER=VALUE) apply to every run; the rudder sticks at
     an angle drawn uniform in +/-``fault_value_max`` deg (0: at 0 deg, the paper's fault).
+    ``timeout``: each run's wall-clock limit; a row one of whose runs timed out is computed
+    again on resume.
     """
     from .simulation import UsageError, refuse_owned
 
@@ -362,7 +373,7 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                 choices = {i: draw(seed, i, wind_min, wind_max, fault_value_max) for i in todo}
                 futures = {client.submit(pair_task, shared, i, choices[i], stop_time,
                                          fault_after, no_aftc_too, overrides, environment(),
-                                         pure=False): i
+                                         timeout, pure=False): i
                            for i in todo}
                 for fut in as_completed(futures):
                     run = futures.pop(fut)  # a finished row's result is not kept on the cluster
@@ -620,6 +631,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fault-value-max", type=float, default=0.0, metavar="DEG",
                    help="the rudder sticks at an angle drawn uniform in +/-DEG (default 0: "
                         "stuck at 0 deg, the paper's fault)")
+    add_timeout_option(p, "each run (a row's no-fault run with its AFTC branch is one; a row "
+                          "one of whose runs timed out is computed again on resume)")
     add_study_options(p, "every run of the campaign")
 
 
@@ -630,7 +643,7 @@ def run_command(args: argparse.Namespace) -> int:
                  args.no_aftc_too, progress=True, structure=args.structure,
                  replace=tuple(args.replace), overrides=tuple(args.overrides),
                  fault_value_max=args.fault_value_max,
-                 scheduler_file=args.scheduler_file)
+                 scheduler_file=args.scheduler_file, timeout=args.timeout)
     summary = json.loads((Path(args.out) / "campaign_summary.json").read_text())  # as written
 
     def fig(key: str, unit: str, worst: str = "max") -> str:

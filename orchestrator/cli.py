@@ -61,6 +61,15 @@ def add_cluster_options(p: argparse.ArgumentParser) -> None:
                             "--scheduler-file FILE, dask-mpi) instead; waited for up to 120 s")
 
 
+def add_timeout_option(p: argparse.ArgumentParser, scope: str) -> None:
+    """--timeout S: the wall-clock limit of each run."""
+    p.add_argument("--timeout", type=positive(float), metavar="S",
+                   help=f"wall-clock seconds {scope} may take (default: no limit); past it the "
+                        "run stops between two steps as failed, keeping its results, and an "
+                        "FMU call that has not returned 10 s later is interrupted (Python "
+                        "FMUs)")
+
+
 def add_study_options(p: argparse.ArgumentParser, scope: str) -> None:
     """--set, --structure and --replace of the studies (paper, campaign)."""
     add_set_option(p, scope)
@@ -108,6 +117,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="a reference run's folder: add the distance to its trajectory over one "
                         "of its loop periods from the fault to summary.json, and plot it")
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/run-<date>-<time>)")
+    add_timeout_option(p, "the run")
     p.add_argument("--no-plots", action="store_true", help="skip the plots")
     p.add_argument("--quiet", action="store_true", help="no progress bar or report")
 
@@ -158,7 +168,8 @@ def _run(args: argparse.Namespace) -> int:
         fault_time=args.fault_time, fault_value_deg=args.fault_value,
         aftc=False if args.no_aftc else None, overrides=args.overrides, replace=args.replace,
         scenario_file=args.scenario, out_dir=args.out, plots=not args.no_plots,
-        progress=not args.quiet, reference=args.reference, debug=args.debug)
+        progress=not args.quiet, reference=args.reference, timeout=args.timeout,
+        debug=args.debug)
     result = simulate(opt)
     if not args.quiet:
         print(report(result.summary, result.out_dir))

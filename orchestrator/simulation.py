@@ -9,12 +9,14 @@ exit path terminates and frees every FMU.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import json
 import math
 import numbers
 import os
 import shutil
 import signal
+import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -49,6 +51,18 @@ DEFAULT_FAULT_TIME = 35.0  # s, the paper's: the bottom of a loop
 # with this system's 119 columns at the end of a run (tracemalloc, the run-pipeline review), so
 # 2e6 steps (5.5 h of flight at 10 ms) take about 6 GB, and results.csv 1.3 kB a step
 MAX_STEPS = 2e6
+# a run past its --timeout stops between two steps; a call into an FMU that has not returned
+# this long after the timeout is interrupted (Python FMUs: pythonfmu runs them in this
+# interpreter)
+STUCK_GRACE = 10.0  # s
+TIMED_OUT = "timed out"  # how the summary's error of such a run starts
+
+
+class RunTimeout(SimulationError):  # noqa: N818 - a failure of the run (exit code 1)
+    """The run's wall-clock limit (RunOptions.timeout) has passed."""
+
+    def __init__(self, text: str = f"{TIMED_OUT}: the run's --timeout has passed") -> None:
+        super().__init__(text)  # the watchdog raises the class: this text
 
 
 class UsageError(ValueError):
@@ -75,12 +89,28 @@ class _DeferredStop:
     SIGTERM. A second signal raises at once (for an FMU that hangs; the run still ends as
     "interrupted"), except while the FMUs are being closed. Signals ignored by the parent (a
     background job's SIGINT) stay ignored; off the main thread nothing changes.
+
+    ``timeout`` (s of wall-clock time from now): :meth:`check` raises :class:`RunTimeout` once
+    it has passed; if the run is still inside one FMU call STUCK_GRACE s later, a watchdog
+    raises RunTimeout in the run's thread (it lands in a Python FMU's code, which reports a
+    failed call), also off the main thread (a Dask worker's task). :meth:`disarm` ends it.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, timeout: float | None = None) -> None:
         self.pending: BaseException | None = None
         self.received: BaseException | None = None  # the last stop asked for, even if raised
         self.closing = False
+        self.timeout = timeout
+        self.deadline = None if timeout is None else time.monotonic() + timeout
+        self.timed_out = False
+        self._thread = threading.get_ident()
+        self._lock = threading.Lock()
+        self._fired = False
+        self._watchdog: threading.Timer | None = None
+        if timeout is not None:
+            self._watchdog = threading.Timer(timeout + STUCK_GRACE, self._interrupt)
+            self._watchdog.daemon = True
+            self._watchdog.start()
         self._previous: dict = {}
         for sig in (signal.SIGINT, signal.SIGTERM):
             try:
@@ -97,10 +127,38 @@ class _DeferredStop:
         self.pending = stop
 
     def check(self) -> None:
-        """Raise the stop a signal asked for, if any."""
+        """Raise the stop a signal asked for, if any, or RunTimeout past the deadline."""
         if self.pending is not None:
             stop, self.pending = self.pending, None
             raise stop
+        if self.deadline is not None and time.monotonic() > self.deadline:
+            self.timed_out = True
+            raise RunTimeout(self.timeout_text())
+
+    def timeout_text(self) -> str:
+        """The error of a run that timed out."""
+        return (f"{TIMED_OUT}: more than --timeout {self.timeout:g} s of wall-clock time"
+                + (" (stuck in an FMU call, interrupted)" if self._fired else ""))
+
+    def _interrupt(self) -> None:
+        """The watchdog: RunTimeout in the run's thread, unless it was disarmed."""
+        with self._lock:
+            if self.deadline is None:
+                return
+            self.timed_out = self._fired = True
+            ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(self._thread),
+                                                       ctypes.py_object(RunTimeout))
+
+    def disarm(self) -> None:
+        """No timeout from here on (the FMUs are being closed); a watchdog's exception not yet
+        raised is withdrawn."""
+        with self._lock:
+            self.deadline = None
+            if self._watchdog is not None:
+                self._watchdog.cancel()
+            if self._fired:
+                ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(self._thread),
+                                                           ctypes.c_void_p(0))
 
     def consume(self) -> bool:
         """Whether a stop was asked for and not yet raised; it is then taken as handled."""
@@ -140,6 +198,7 @@ class RunOptions:
     reference: str | None = None
     stop_on_ground: bool = True
     keep_files: bool = True  # False: results stream to a temporary folder, removed at the end
+    timeout: float | None = None  # s of wall-clock time the run (with its branches) may take
     debug: bool = False
 
     def __post_init__(self) -> None:
@@ -154,6 +213,8 @@ class RunOptions:
             if not _IS[kind](value):
                 raise UsageError(f"RunOptions.{f.name} = {value!r}: expected {kind}"
                                  f"{' or None' if f.default is None else ''}")
+        if self.timeout is not None and not self.timeout > 0:  # NaN too
+            raise UsageError(f"--timeout {self.timeout:g}: must be above 0 s")
         if self.fault not in FAULTS:
             raise UsageError(f"--fault {self.fault}: expected {' or '.join(FAULTS)}")
         if self.fault == "none":
@@ -181,7 +242,7 @@ _KINDS = {"structure": "a path", "variant": "a string", "stop_time": "a number",
           "overrides": "a list of strings", "replace": "a list of strings",
           "scenario_file": "a path", "out_dir": "a path", "plots": "True or False",
           "progress": "True or False", "reference": "a path", "stop_on_ground": "True or False",
-          "keep_files": "True or False", "debug": "True or False"}
+          "keep_files": "True or False", "timeout": "a number", "debug": "True or False"}
 
 
 @dataclass
@@ -512,7 +573,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
     init_wall = 0.0
     error = None
     events: list[scen.Event] = []
-    stop = _DeferredStop()
+    stop = _DeferredStop(opt.timeout)
     results: list[RunResult] = []
     trunk = None
     streaming = False
@@ -583,6 +644,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         raise
     finally:
         stop.closing = True  # a signal now is only recorded: every FMU gets closed
+        stop.disarm()
         wall = time.perf_counter() - wall0
         with contextlib.ExitStack() as closing:  # in this order, each even if one before fails
             closing.callback(stop.close)
@@ -657,6 +719,8 @@ def _advance(master: Master, runner: scen.ScenarioRunner, obs: list[Observer],
     except KeyboardInterrupt as err:
         status = "interrupted"
         error = stop_reason(err)
+    except RunTimeout:
+        status, error = "failed", f"{stop.timeout_text()} (at t = {master.time:.2f} s)"
     except FmuTerminated as err:  # the model's own end (fmi2Terminated): a completed run
         status = "completed"
         master.ended_by = {"component": err.component, "time_s": err.time,
@@ -665,6 +729,9 @@ def _advance(master: Master, runner: scen.ScenarioRunner, obs: list[Observer],
         if stop.received is not None:  # a second signal, raised inside an FMU's code
             status = "interrupted"
             error = stop_reason(stop.received)
+        elif stop.timed_out:  # the watchdog, inside an FMU's code
+            status, error = "failed", (f"{stop.timeout_text()} (at t = {master.time:.2f} s; "
+                                       f"{' '.join(str(err).split())})")
         else:
             status, error = "failed", str(err)
     finally:

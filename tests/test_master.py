@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 import shutil
+import time
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +14,7 @@ import pytest
 
 from orchestrator import scenario, ssp
 from orchestrator.master import Master, MasterOptions, SimulationError, Slave, stepping_order
-from orchestrator.simulation import open_system
+from orchestrator.simulation import open_system, simulate
 
 FIXTURES = Path(__file__).parent / "fixtures"
 SYSTEM = np.array([[-1.0, 0.8], [-1.5, -3.0]])  # x' = -x + 0.8 z, z' = -3 z - 1.5 x
@@ -354,7 +356,6 @@ def test_an_fmu_that_ends_the_simulation_completes_the_run(built, tmp_path, monk
     import fmpy.fmi2
     from fmpy.fmi1 import FMICallException
 
-    from orchestrator.simulation import simulate
 
     real_instantiate, terminated = Slave.instantiate, []
 
@@ -749,3 +750,56 @@ def test_a_state_is_refused_for_an_fmu_that_cannot_save_one(lag_system):
     finally:
         master.close()
         structure.close()
+
+
+def test_a_run_past_its_timeout_stops_between_steps_and_keeps_its_results(lag_system, tmp_path):
+    """--timeout: a run whose wall-clock time passes the limit (0.5 s for 1e5 s of the lags,
+    which take minutes) stops at the next communication point, failed, with its results so
+    far written, and its FMUs closed as usual."""
+    t0 = time.monotonic()
+    r = simulate(structure=str(lag_system), fault="none", stop_time=1e5, step=0.1, timeout=0.5,
+                 plots=False, progress=False, out_dir=str(tmp_path / "r"))
+    assert time.monotonic() - t0 < 5.0
+    assert r.summary["status"] == "failed"
+    assert re.fullmatch(r"timed out: more than --timeout 0.5 s of wall-clock time \(at t = "
+                        r"[0-9.]+ s\)", r.summary["error"]), r.summary["error"]
+    assert 0.0 < r.summary["sim_time_s"] < 1e5
+    rows = np.genfromtxt(tmp_path / "r" / "results.csv", delimiter=",", names=True)
+    assert rows["time"][-1] == pytest.approx(r.summary["sim_time_s"])
+
+
+def test_an_fmu_call_stuck_past_the_timeout_is_interrupted(lag_system, tmp_path, monkeypatch):
+    """An FMU whose doStep never returns (B from 0.5 s on): STUCK_GRACE s after the timeout
+    the watchdog interrupts the call inside the FMU's Python code, the run ends failed saying
+    so, with its results to 0.5 s, and the next run in this process runs as usual (no
+    interrupt left over). Off the main thread too, as in a Dask worker."""
+    import threading
+
+    import orchestrator.simulation as sim
+
+    monkeypatch.setattr(sim, "STUCK_GRACE", 0.5)
+    results = {}
+
+    def run(name: str, **kw):
+        results[name] = simulate(structure=str(lag_system), stop_time=2.0, step=0.1,
+                                 plots=False, progress=False, out_dir=str(tmp_path / name), **kw)
+
+    t0 = time.monotonic()
+    run("stuck", timeout=1.0, overrides=["B.hang_after=0.5"])
+    assert time.monotonic() - t0 < 10.0
+    r = results["stuck"]
+    assert r.summary["status"] == "failed"
+    assert r.summary["error"].startswith("timed out: more than --timeout 1 s of wall-clock "
+                                         "time (stuck in an FMU call, interrupted) (at t = 0.50 s")
+    assert r.summary["sim_time_s"] == pytest.approx(0.5)
+    worker = threading.Thread(target=run, args=("thread",),
+                              kwargs={"timeout": 1.0, "overrides": ["A.hang_after=0.3"]})
+    worker.start()
+    worker.join(timeout=30)
+    assert not worker.is_alive()
+    assert results["thread"].summary["status"] == "failed"
+    assert "stuck in an FMU call, interrupted" in results["thread"].summary["error"]
+    time.sleep(0.7)  # past any watchdog of the runs above
+    run("after", timeout=30.0)
+    assert (results["after"].summary["status"], results["after"].summary["error"]) == (
+        "completed", None)

@@ -398,6 +398,24 @@ def test_a_row_whose_window_passes_the_stop_time_says_so(built):
     assert row.get("avg_distance_m") is None and row["fault_time_s"] > 30.0
 
 
+def test_a_row_whose_run_timed_out_is_computed_again_on_resume(built, tmp_path):
+    """campaign --timeout: a row whose no-fault run passes the limit says so in its status,
+    and a resumed campaign computes it again (the machine's speed, not the row's physics),
+    keeping a row that failed on its own."""
+    from orchestrator.campaign import FIELDS, _read_done, pair_task
+    from orchestrator.parallel import system_archive
+
+    row = pair_task(system_archive(), 1, draw(7, 1, 8.0, 14.0), 40.0, 30.0, False, timeout=0.5)
+    assert re.fullmatch(r"no-fault run failed: timed out: more than --timeout 0.5 s of "
+                        r"wall-clock time( \(at t = [0-9.]+ s\))?", row["status"]), row
+    table = tmp_path / "campaign.csv"
+    with table.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
+        w.writeheader()
+        w.writerows([{"run": 0, "status": "fault run failed: diverged"}, row])
+    assert sorted(_read_done(table)) == [0]
+
+
 def test_a_no_fault_run_without_loops_says_so(monkeypatch):
     """A no-fault run that completes without a loop (summary error None) gives the row status
     'no-fault run completed: no loops', not '... None', and no fault run."""
