@@ -206,6 +206,29 @@ def test_a_tether_reeled_in_to_nothing_ends_the_run_with_a_message(built):
     s.close()
 
 
+@pytest.mark.parametrize("h", [0.0, -0.01])
+def test_a_step_that_is_not_above_zero_is_refused(built, h):
+    """FMI 2.0 (fmi2DoStep): communicationStepSize > 0. A step of 0 or below is not taken
+    (the winch integrated backwards at -0.01 s): discarded, with a message naming it."""
+    from fmpy.fmi1 import FMICallException
+
+    s = Slave(f"step_{h}", built["fmu:winch"])
+    s.instantiate()
+    fmu, refs = s.fmu, {v.name: v.valueReference for v in s.md.modelVariables}
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fmu.setReal([refs["speed_ref"]], [2.0])
+    fmu.doStep(0.0, 0.01)
+    speed = fmu.getReal([refs["speed"], refs["reeled_out"]])
+    with pytest.raises(FMICallException, match="discard"):
+        fmu.doStep(0.01, h)
+    assert any(f"communication step {h!r} s at t = 0.01 s: must be above 0" in text
+               for _, _, text in s.messages), list(s.messages)
+    assert fmu.getReal([refs["speed"], refs["reeled_out"]]) == speed
+    s.close()
+
+
 def test_an_fmu_instantiates_again_and_again_in_one_process(built):
     """pythonfmu 0.7 over-releases the entry module's namespace at each fmi2Instantiate; the
     FMU compensates, so sequential and simultaneous instances keep working."""

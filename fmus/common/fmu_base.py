@@ -38,6 +38,7 @@
 from __future__ import annotations
 
 import copy
+import functools
 import io
 import pickle
 import sys
@@ -47,6 +48,7 @@ from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.enums import Fmi2Status
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Hashable
@@ -86,6 +88,25 @@ class AwesSlave(Fmi2Slave):
     author = "awes-cosim developers"
     license = "MIT"
     default_experiment = DefaultExperiment(step_size=0.01)
+
+    def __init_subclass__(cls, **kwargs: object) -> None:
+        """An FMU class's do_step refuses a step that is not above zero (FMI 2.0, fmi2DoStep:
+        communicationStepSize > 0; the winch integrated backwards at -0.01 s): logged as an
+        error, and the step is not taken."""
+        super().__init_subclass__(**kwargs)
+        step = cls.__dict__.get("do_step")
+        if step is None:
+            return
+
+        @functools.wraps(step)
+        def do_step(self: AwesSlave, current_time: float, step_size: float) -> bool:
+            if not step_size > 0.0:  # NaN too
+                self.log(f"communication step {step_size!r} s at t = {current_time!r} s: must "
+                         "be above 0", status=Fmi2Status.error)
+                return False
+            return step(self, current_time, step_size)
+
+        cls.do_step = do_step
 
     def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
