@@ -211,6 +211,9 @@ def rotor_table_file(cache_dir: Path) -> Path:
     if not path.exists():
         with _replacing(path, suffix=".tmp.npz") as tmp:  # numpy adds .npz to other names
             build_tables(RotorParams()).save(tmp)
+        for old in cache_dir.glob("rotor_tables_*.npz"):  # other code's tables (19 MB each)
+            if old != path and not old.name.endswith(".tmp.npz"):
+                old.unlink(missing_ok=True)
     return path
 
 

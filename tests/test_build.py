@@ -44,6 +44,30 @@ def test_the_rotor_table_cache_follows_the_code_that_solves_the_tables(tmp_path,
     assert build.rotor_table_key(source) not in (key, after_atmosphere)
 
 
+def test_tables_solved_for_new_code_replace_the_older_ones(tmp_path, monkeypatch):
+    """The cache holds the default parameters' tables of the current solver code only: tables
+    solved for a new key remove those of other keys (19 MB each, one per solver edit), and a
+    cache already holding the current key is left alone."""
+    import fmus.common.rotor as rotor
+
+    class Tables:
+        def save(self, path):
+            path.write_bytes(b"tables")
+
+    monkeypatch.setattr(rotor, "build_tables", lambda params: Tables())
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    old = cache / "rotor_tables_0123456789ab.npz"
+    old.write_bytes(b"old")
+    other = cache / "notes.txt"
+    other.write_text("kept")
+    path = build.rotor_table_file(cache)
+    assert path.read_bytes() == b"tables"
+    assert sorted(p.name for p in cache.iterdir()) == sorted([path.name, "notes.txt"])
+    old.write_bytes(b"old")  # the current key's file exists: nothing is solved or removed
+    assert build.rotor_table_file(cache) == path and old.exists()
+
+
 def test_the_staleness_check_follows_contents_files_and_pythonfmu(built, tmp_path):
     """The build is up to date after it is made and while its inputs keep their contents
     (whatever their mtimes); a changed, removed or added input, a module the builder imports
