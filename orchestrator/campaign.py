@@ -295,8 +295,9 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
     ``timeout``: each run's wall-clock limit; a row one of whose runs timed out is computed
     again on resume.
     """
-    from .simulation import UsageError, refuse_owned
+    from .simulation import UsageError, check_out_dir, refuse_owned
 
+    check_out_dir(out)
     if runs < 1:
         raise UsageError(f"--runs {runs}: must be at least 1")
     if not 0 < wind_min <= wind_max:

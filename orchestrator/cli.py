@@ -249,10 +249,10 @@ def report(s: dict, out_dir: Path) -> str:
 
 def _build(args: argparse.Namespace) -> int:
     from .build import BUILD_DIR, build_all
-    from .simulation import UsageError
+    from .simulation import check_out_dir
 
-    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
-        raise UsageError(f"--out {args.out}: exists and is not a folder")
+    if args.out:
+        check_out_dir(args.out)
     folder = Path(args.out) if args.out else BUILD_DIR
     out = build_all(folder, force=args.force)
     if not out.reason:

@@ -177,8 +177,9 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
     Every variant is a study of its own: its own no-failure run, fault points and distances, so
     a variant that changes the nominal flight (or raises a false alarm) is judged on its own path.
     """
-    from .simulation import refuse_owned
+    from .simulation import check_out_dir, refuse_owned
 
+    check_out_dir(out)
     refuse_owned(overrides, OWNED)
     # the system and the study's option sets, checked before any output
     archive = system_archive(structure, replace, tuple(
@@ -320,6 +321,8 @@ def _write_tables(out: Path, tables: dict) -> None:
         w.writeheader()
         for r in tables["rows"]:
             w.writerow({k: _fmt(r.get(k)) for k in fields})
+    for name in ("errata.json", "errata.csv"):  # an earlier study's, with --no-variants now
+        (out / name).unlink(missing_ok=True)
     if tables["errata"]:
         (out / "errata.json").write_text(json.dumps(_jsonable(tables["errata"]), indent=2) + "\n")
         with (out / "errata.csv").open("w", newline="") as f:

@@ -257,6 +257,12 @@ class RunResult:
     options: RunOptions | None = None  # what it ran with
 
 
+def check_out_dir(path: str | os.PathLike) -> None:
+    """UsageError naming --out when ``path`` exists and is not a folder."""
+    if Path(path).exists() and not Path(path).is_dir():
+        raise UsageError(f"--out {path}: exists and is not a folder")
+
+
 def variant_with_file(variant: str, structure: str | os.PathLike) -> UsageError:
     """The error for a variant given beside a structure file."""
     return UsageError(f"--variant {variant}: a structure file is given too ({structure}); a "
@@ -555,9 +561,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         opt = RunOptions(**{**asdict(opt), **kwargs})
     if branches is not None:
         _check_trunk(opt)
-    if opt.keep_files and opt.out_dir and Path(opt.out_dir).exists() and \
-            not Path(opt.out_dir).is_dir():
-        raise UsageError(f"--out {opt.out_dir}: exists and is not a folder")
+    if opt.keep_files and opt.out_dir:
+        check_out_dir(opt.out_dir)
     path = resolve_structure(opt)
     system = _Loaded(path, opt)
     structure, slaves, master = system.structure, system.slaves, None

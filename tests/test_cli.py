@@ -38,6 +38,18 @@ def test_help_lists_the_commands_and_run_options():
         assert option in run.stdout
 
 
+@pytest.mark.parametrize("command", ["run", "build", "paper", "campaign"])
+def test_an_out_that_is_a_file_is_one_line(tmp_path, command):
+    """--out naming a file: one line naming --out, exit 2, from every command that writes
+    (campaign and paper said 'File exists' without naming the option)."""
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    out = cli(command, "--out", str(afile))
+    assert (out.returncode, out.stderr.strip()) == (
+        2, f"awes-cosim: error: --out {afile}: exists and is not a folder")
+    assert afile.read_text() == "mine"
+
+
 @pytest.mark.parametrize("args, message", [
     (["--set", "nonsense"], "--set 'nonsense': expected component.parameter=value"),
     (["--set", "controller.nope=1"], "--set controller.nope=1: controller has no variable 'nope'"),

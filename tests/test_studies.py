@@ -45,6 +45,17 @@ def test_paper_writes_every_figure_and_the_table(paper):
         json.dumps(tables["rows"]))
 
 
+def test_a_study_without_variants_leaves_no_earlier_errata_beside_its_table(tmp_path):
+    """paper --no-variants into a folder holding an earlier study's errata.csv/json: they are
+    removed, not left beside a table they were not computed with."""
+    from orchestrator.paper import _write_tables
+
+    for name in ("errata.csv", "errata.json", "notes.txt"):
+        (tmp_path / name).write_text("earlier")
+    _write_tables(tmp_path, {"rows": [], "errata": []})
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt", "table.csv", "table.json"]
+
+
 def test_paper_faults_are_detected_and_aftc_keeps_the_path(paper):
     """Every fault detected within one loop (the bottom within 1 s), no flag without a fault,
     and at every point AFTC at least halves the average distance to the no-fault path, keeps
