@@ -295,6 +295,18 @@ def read(path: str | os.PathLike, fmu_dirs: list[Path] | None = None,
         raise SystemStructureError(f"{source}: an FMU, not a system structure (.ssp or .ssd); "
                                    "`awes-cosim inspect` describes an FMU, `--replace "
                                    "COMPONENT=FMU` runs one in the system")
+    if source.is_dir():
+        inside = sorted(p.name for p in source.iterdir() if p.suffix.lower() in (".ssp", ".ssd"))
+        raise SystemStructureError(f"{source}: a folder, not a system structure (.ssp or .ssd)"
+                                   + (f"; it holds {', '.join(inside)}" if inside else ""))
+    kinds = {".ssv": "a parameter set (.ssv), not a system structure (.ssp or .ssd); an .ssd's "
+                     "ParameterBinding applies it",
+             ".ssm": "a parameter mapping (.ssm), not a system structure (.ssp or .ssd); an "
+                     ".ssd's ParameterBinding applies it",
+             ".ssb": "a signal dictionary (.ssb), not a system structure (.ssp or .ssd)"}
+    if source.suffix.lower() not in (".ssp", ".ssd", ".xml", ".zip"):
+        raise SystemStructureError(f"{source}: " + kinds.get(
+            source.suffix.lower(), "not a system structure (an .ssp archive or an .ssd file)"))
     try:
         files = _Files(source, fmu_dirs or [])
     except zipfile.BadZipFile:

@@ -422,6 +422,28 @@ def test_a_file_that_is_not_an_fmu_is_named(built, tmp_path):
                                       "(BadZipFile: File is not a zip file)"), out.stderr
 
 
+@pytest.mark.parametrize("name, message", [
+    ("winch.ssv", "a parameter set (.ssv), not a system structure (.ssp or .ssd); an .ssd's "
+                  "ParameterBinding applies it"),
+    ("notes.md", "not a system structure (an .ssp archive or an .ssd file)"),
+    ("folder", "a folder, not a system structure (.ssp or .ssd); it holds a.ssd")])
+def test_a_file_that_is_not_a_system_is_named_for_what_it_is(tmp_path, name, message):
+    """run and inspect of a parameter set, another file or a folder: one line saying what it
+    is (they were parsed as .ssd XML: 'schema violation', 'not well-formed XML', 'Is a
+    directory'), exit 2."""
+    path = tmp_path / name
+    if name == "folder":
+        path.mkdir()
+        (path / "a.ssd").write_text("<x/>")
+    else:
+        path.write_text("<ssv:ParameterSet/>\n")
+    for args in (["run", str(path), "--out", str(tmp_path / "r")], ["inspect", str(path)]):
+        out = cli(*args)
+        assert (out.returncode, out.stderr.strip()) == (
+            2, f"awes-cosim: error: {path}: {message}"), out.stderr
+    assert not (tmp_path / "r").exists()
+
+
 def test_a_failing_fmu_is_reported_in_one_line_and_summary(built, tmp_path):
     """An FMU error names the component, the FMI call, the status it returned (pythonfmu turns
     an exception into fmi2Fatal) and the FMU's own message (exit 1), and the run folder says
