@@ -198,9 +198,11 @@ def report(s: dict, out_dir: Path) -> str:
              f"{s['wall_time_s']:.1f} s ({f('real_time_factor', unit='x')} real time)"]
     fault = s.get("fault")
     if fault and fault["time_s"] > s["sim_time_s"]:
-        lines.append(f"fault: rudder stuck at {fault['time_s']:g} s, after the end of the run: "
-                     "not injected" + (f"; false alarm at {s['fault_detected_time_s']:.2f} s"
-                                       if s.get("false_alarm") else ""))
+        end = ("after the end of the run: not injected" if s["status"] == "completed" else
+               f"not reached: the run stopped at {s['sim_time_s']:.6g} s ({s['status']})")
+        lines.append(f"fault: rudder stuck at {fault['time_s']:g} s, {end}" + (
+            f"; false alarm at {s['fault_detected_time_s']:.2f} s" if s.get("false_alarm")
+            else ""))
     elif fault:
         det = s.get("fault_detected_time_s")
         armed = s.get("detector_armed_s")

@@ -702,6 +702,8 @@ def test_the_report_says_what_the_run_did(tmp_path):
             "fault_detected_time_s": None, "detection_delay_s": None}
     text = report(base, tmp_path)
     assert "rudder stuck at 35 s, after the end of the run: not injected" in text
+    cut = report({**base, "status": "failed", "sim_time_s": 29.6}, tmp_path)  # a --timeout
+    assert "rudder stuck at 35 s, not reached: the run stopped at 29.6 s (failed)" in cut
     assert "not detected" not in text and "loops" not in text and "tether force" not in text
     assert text.endswith("(results.csv, summary.json)")
     (tmp_path / "altitude.png").write_bytes(b"")
