@@ -1016,8 +1016,10 @@ def _fault_events(opt: RunOptions, mopt: MasterOptions, params: dict,
         if opt.fault_value_deg is None and not (
                 mopt.start_time <= DEFAULT_FAULT_TIME < mopt.stop_time):
             return []
-        return scen.rudder_fault(DEFAULT_FAULT_TIME, angle,
-                                 f"the default --fault-time {DEFAULT_FAULT_TIME:g}", angle_origin)
+        default = f"the default --fault-time {DEFAULT_FAULT_TIME:g}"
+        if opt.fault_value_deg is not None:  # what made the fault: the angle given
+            default = f"--fault-value {opt.fault_value_deg:g} at {default}"
+        return scen.rudder_fault(DEFAULT_FAULT_TIME, angle, default, angle_origin)
     return scen.rudder_fault(opt.fault_time, angle, None, angle_origin)
 
 
@@ -1035,7 +1037,8 @@ def _check_run(mopt: MasterOptions, fault: dict | None, params: dict,
             raise UsageError(f"{origin}: the rudder cannot stick at {angle:g} deg, beyond its "
                              f"travel aircraft.rudder_limit = {math.degrees(limit):g} deg")
     if fault and not fault["time_s"] < mopt.stop_time:
-        hint = ("; give an earlier --fault-time or --fault none"
+        hint = ("; give an earlier --fault-time" if "--fault-value" in fault["origin"] else
+                "; give an earlier --fault-time or --fault none"
                 if "--fault-time" in fault["origin"] else "")
         raise UsageError(f"{fault['origin']}: the run ends at {mopt.stop_time:g} s, before "
                          f"the fault at {fault['time_s']:g} s{hint}")

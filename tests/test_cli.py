@@ -88,8 +88,8 @@ def test_an_out_that_is_a_file_is_one_line(tmp_path, command):
      "--variant no_aftc: a structure file is given too (build/ssp/SystemStructure.ssp)"),
     (["build/ssp/no_aftc.ssp", "--variant", "SystemStructure"],
      "--variant SystemStructure: a structure file is given too (build/ssp/no_aftc.ssp)"),
-    (["--stop-time", "5", "--fault-value", "3"], "the default --fault-time 35: the run ends at "
-     "5 s, before the fault at 35 s"),
+    (["--stop-time", "5", "--fault-value", "3"], "--fault-value 3 at the default --fault-time "
+     "35: the run ends at 5 s, before the fault at 35 s; give an earlier --fault-time"),
     (["--replace", "winch=build/fmus/winch.fmu", "--replace", "winch=build/fmus/tether.fmu"],
      "--replace winch=build/fmus/tether.fmu: winch is replaced twice"),
     (["--fault-value", "nan"], "--fault-value nan: aircraft.rudder_stuck_angle: value nan is "
