@@ -118,6 +118,26 @@ def scheduler_address(path: str | os.PathLike) -> str:
         time.sleep(0.1)
 
 
+def _tcp_reason(address: str) -> str | None:
+    """The OS's reason a TCP connection to a tcp:// ``address`` fails now ('Connection
+    refused'), or None when it connects (or the address is not host:port)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    try:
+        url = urlsplit(address if "://" in address else f"tcp://{address}")
+        host, port = url.hostname, url.port
+    except ValueError:
+        return None
+    if url.scheme not in ("tcp", "tls") or not host or port is None:
+        return None
+    try:
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT):
+            return None
+    except OSError as err:
+        return err.strerror or None
+
+
 def _connect(scheduler: str, source: str = "") -> Client:
     """A Client of ``scheduler``; an unreachable one is a UsageError naming it (and the
     ``source`` it was read from) and the reason after CONNECT_TIMEOUT s (not Dask's 30 s and an
@@ -136,6 +156,8 @@ def _connect(scheduler: str, source: str = "") -> Client:
             chain.append(e)
             e = e.__cause__ or e.__context__
         why = next((x.strerror for x in chain if getattr(x, "strerror", None)), None)
+        if why is None and isinstance(err, OSError):  # Dask's retries hid the OS's reason
+            why = _tcp_reason(scheduler)
         why = (f"{why} (tried for {CONNECT_TIMEOUT:g} s)" if why else
                f"no answer within {CONNECT_TIMEOUT:g} s" if isinstance(err, OSError)
                else " ".join(str(err).split()))

@@ -239,8 +239,9 @@ def test_a_resume_may_name_the_same_system_otherwise(campaign):
 def test_an_unreachable_scheduler_is_one_line_and_exit_code_2(built, tmp_path, monkeypatch,
                                                               capsys, given):
     """--scheduler at a port nothing listens on, or a --scheduler-file naming it (left by a
-    scheduler that has stopped): one line naming the address (and the file) and the reason,
-    exit code 2, after the studies' connect timeout rather than Dask's 30 s."""
+    scheduler that has stopped): one line naming the address (and the file) and the reason
+    the OS gives, the same every time (Dask's retries sometimes hid it: 'no answer'), exit
+    code 2, after the studies' connect timeout rather than Dask's 30 s."""
     import re
     import socket
 
@@ -265,7 +266,7 @@ def test_an_unreachable_scheduler_is_one_line_and_exit_code_2(built, tmp_path, m
         assert len(errors) == 1, err
         assert re.fullmatch(rf"awes-cosim: error: cannot reach the Dask scheduler at {address}"
                             rf"{source}: "
-                            r"(Connection refused \(tried for 2 s\)|no answer within 2 s)",
+                            r"Connection refused \(tried for 2 s\)",
                             errors[0]), errors[0]
         assert elapsed < 15.0
         assert not (tmp_path / "c").exists(), command  # the cluster first, then --out
