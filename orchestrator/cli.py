@@ -163,7 +163,7 @@ def _run(args: argparse.Namespace) -> int:
     opt = RunOptions(
         structure=args.structure, variant=args.variant or DEFAULT_VARIANT,
         stop_time=args.stop_time, step=args.step, algorithm=args.algorithm,
-        order=args.order.split(",") if args.order else None, wind=args.wind,
+        order=[n.strip() for n in args.order.split(",")] if args.order else None, wind=args.wind,
         turbulence=args.turbulence, seed=args.seed, fault=args.fault,
         fault_time=args.fault_time, fault_value_deg=args.fault_value,
         aftc=False if args.no_aftc else None, overrides=args.overrides, replace=args.replace,

@@ -486,8 +486,20 @@ def master_options(opt: RunOptions, structure: ssp.SystemStructure,
                          "is false)")
     if mopt.algorithm not in ssp.ALGORITHMS:
         raise UsageError(f"--algorithm {mopt.algorithm}: expected {' or '.join(ssp.ALGORITHMS)}")
-    if opt.order and sorted(opt.order) != sorted(slaves):
-        raise UsageError(f"--order must name every component once: {', '.join(slaves)}")
+    if opt.order is not None:
+        given = ",".join(opt.order)
+        wrong = [f"no component {', '.join(repr(n) for n in unknown)}"
+                 for unknown in [[n for n in opt.order if n not in slaves]] if unknown]
+        wrong += [f"{', '.join(sorted({n for n in opt.order if opt.order.count(n) > 1}))} "
+                  "named twice"] if len(set(opt.order)) < len(opt.order) else []
+        wrong += [f"{', '.join(missing)} missing"
+                  for missing in [[n for n in slaves if n not in opt.order]] if missing]
+        if wrong:
+            raise UsageError(f"--order {given}: {'; '.join(wrong)} (name every component "
+                             f"once: {', '.join(slaves)})")
+        if mopt.algorithm == "jacobi":
+            raise UsageError(f"--order {given}: an order of Gauss-Seidel; the algorithm is "
+                             "jacobi, which steps every component from the same point")
     return mopt
 
 

@@ -88,6 +88,15 @@ def test_an_out_that_is_a_file_is_one_line(tmp_path, command):
      "--variant no_aftc: a structure file is given too (build/ssp/SystemStructure.ssp)"),
     (["build/ssp/no_aftc.ssp", "--variant", "SystemStructure"],
      "--variant SystemStructure: a structure file is given too (build/ssp/no_aftc.ssp)"),
+    (["--order", "controller,tether,winch,plane,wind"], "--order controller,tether,winch,"
+     "plane,wind: no component 'plane'; aircraft missing (name every component once: "
+     "controller, tether, winch, aircraft, wind)"),
+    (["--order", "wind, wind,controller,tether,winch,aircraft"], "--order wind,wind,controller,"
+     "tether,winch,aircraft: wind named twice (name every component once: controller, "
+     "tether, winch, aircraft, wind)"),
+    (["--order", "controller,tether,winch,aircraft,wind", "--algorithm", "jacobi"],
+     "--order controller,tether,winch,aircraft,wind: an order of Gauss-Seidel; the algorithm "
+     "is jacobi, which steps every component from the same point"),
     (["--stop-time", "5", "--fault-value", "3"], "--fault-value 3 at the default --fault-time "
      "35: the run ends at 5 s, before the fault at 35 s; give an earlier --fault-time"),
     (["--replace", "winch=build/fmus/winch.fmu", "--replace", "winch=build/fmus/tether.fmu"],
