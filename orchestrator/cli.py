@@ -51,9 +51,9 @@ def add_set_option(p: argparse.ArgumentParser, scope: str = "the run") -> None:
 
 def add_cluster_options(p: argparse.ArgumentParser) -> None:
     """--workers, and --scheduler or --scheduler-file, of the studies (paper, campaign)."""
-    p.add_argument("--workers", type=positive(int), default=2, metavar="N",
-                   help="local worker processes (default 2)")
-    where = p.add_mutually_exclusive_group()
+    where = p.add_mutually_exclusive_group()  # local workers, or a cluster's
+    where.add_argument("--workers", type=positive(int), default=2, metavar="N",
+                       help="local worker processes (default 2)")
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="run on this Dask scheduler (tcp://host:8786) instead")
     where.add_argument("--scheduler-file", metavar="FILE",

@@ -38,6 +38,16 @@ def test_help_lists_the_commands_and_run_options():
         assert option in run.stdout
 
 
+@pytest.mark.parametrize("command", ["paper", "campaign"])
+def test_local_workers_and_a_cluster_are_one_or_the_other(tmp_path, command):
+    """--workers N with --scheduler (or --scheduler-file) is refused: the workers are the
+    cluster's (it was ignored)."""
+    out = cli(command, "--workers", "3", "--scheduler", "tcp://127.0.0.1:1", "--out",
+              str(tmp_path / "o"))
+    assert out.returncode == 2
+    assert "argument --scheduler: not allowed with argument --workers" in out.stderr
+
+
 @pytest.mark.parametrize("command", ["run", "build", "paper", "campaign"])
 def test_an_out_that_is_a_file_is_one_line(tmp_path, command):
     """--out naming a file: one line naming --out, exit 2, from every command that writes
