@@ -350,14 +350,14 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
             raise UsageError(f"{out}: " + "; ".join(differences) + "; use another --out")
     done = _read_done(table, rewrite=False)  # to plan: read again under the lock below
     todo = [i for i in range(runs) if i not in done]
-    if table.exists():
-        log(resume_line(table, runs, done))
     # the cluster first: a scheduler that cannot be reached leaves --out as it was
     with (dask_client(workers, scheduler, scheduler_file) if todo
           else contextlib.nullcontext()) as client, _only_campaign_in(out):
         new_file = not table.exists()
         done = _read_done(table)
         todo = [i for i in range(runs) if i not in done]
+        if not new_file:  # said once this campaign holds the folder
+            log(resume_line(table, runs, done))
         tmp = settings_file.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(settings, indent=2) + "\n")
         tmp.replace(settings_file)
