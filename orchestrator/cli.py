@@ -152,6 +152,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     paper.add_parser(sub)
     campaign.add_parser(sub)
+    for command in sub.choices.values():  # also after the command, where a user types it
+        command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                             help="show tracebacks and FMU logs")
     return parser
 
 

@@ -25,6 +25,17 @@ def cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
                           text=True, cwd=cwd, timeout=600)
 
 
+@pytest.mark.parametrize("where", ["before", "after"])
+def test_debug_shows_the_traceback_before_or_after_the_command(where):
+    """--debug works where `run --help` lists it, after the command, as before it."""
+    args = ["run", "--set", "nope.x=1"]
+    out = cli("--debug", *args) if where == "before" else cli(*args, "--debug")
+    assert out.returncode != 0
+    assert "Traceback" in out.stderr and "UsageError: --set nope.x=1" in out.stderr
+    assert "--debug" in cli("run", "--help").stdout
+    assert "Traceback" not in cli(*args).stderr
+
+
 def test_help_lists_the_commands_and_run_options():
     """--help of the program and of `run` name every command and the issue's options."""
     top = cli("--help")
