@@ -356,7 +356,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=1, metavar="N", help="wind seed (default 1)")
     p.add_argument("--keep-runs", action="store_true",
                    help="keep every run's results.csv, summary.json and plots in DIR/runs/ "
-                        "(about 12 MB per run)")
+                        "(about 9 MB per run)")
     add_study_options(p, "every run of the study")
 
 

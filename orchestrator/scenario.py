@@ -100,14 +100,18 @@ def load(path: str | Path) -> list[Event]:
         unknown = set(e) - {"time", "variable", "action", "value", "unit"}
         if unknown:
             raise ScenarioError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
+        missing = [k for k in ("time", "variable") if k not in e]
+        if missing:
+            raise ScenarioError(f"{where}: needs 'time' (a number of s) and 'variable' "
+                                f"('component.variable'); no {' or '.join(missing)}")
         try:
             if isinstance(e["time"], bool | str):  # true would be 1 s, "1.5" a number
                 raise TypeError
             t = float(e["time"])
-            comp, _, var = str(e["variable"]).partition(".")
-        except (KeyError, TypeError, ValueError):
-            raise ScenarioError(f"{where}: needs 'time' (a number of s) and 'variable' "
-                                "('component.variable')") from None
+        except (TypeError, ValueError):
+            raise ScenarioError(f"{where}: time {e['time']!r}: must be a number of s (10, "
+                                "not \"10 s\")") from None
+        comp, _, var = str(e["variable"]).partition(".")
         action = e.get("action", "set")
         if action not in ACTIONS:
             raise ScenarioError(f"{where}: action '{action}' is not one of {', '.join(ACTIONS)}")
@@ -155,7 +159,7 @@ class ScenarioRunner:
         connected = self.master.input_slot(e.component, e.variable) is not None
         if v.causality != "input" and not (v.causality == "parameter"
                                            and v.variability == "tunable"):
-            raise ScenarioError(f"{where}: is {v.variability or ''} {v.causality}; only inputs "
+            raise ScenarioError(f"{where}: is a {v.variability or ''} {v.causality}; only inputs "
                                 "and tunable parameters change during a run")
         if e.action in ("hold", "release") and not connected:
             if e.action == "release":

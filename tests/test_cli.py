@@ -357,9 +357,11 @@ def test_a_scenario_that_is_not_a_table_of_events_is_named(built, tmp_path):
     ("s.toml", '[[event]]\ntime = 1.0\nvariable = "aircraft.wind_x"\naction = "release"\n'
      "value = 3.0\n", "event 1: 'release' takes no value"),
     ("s.toml", '[[event]]\ntime = true\nvariable = "wind.mean_speed"\nvalue = 9.0\n',
-     "event 1: needs 'time' (a number of s)"),
-    ("s.json", '{"events": [{"time": "1.5", "variable": "wind.mean_speed", "value": 9}]}',
-     "event 1: needs 'time' (a number of s)"),
+     "event 1: time True: must be a number of s"),
+    ("s.json", '{"events": [{"time": "10 s", "variable": "wind.mean_speed", "value": 9}]}',
+     "event 1: time '10 s': must be a number of s (10, not \"10 s\")"),
+    ("s.json", '{"events": [{"variable": "wind.mean_speed", "value": 9}]}',
+     "event 1: needs 'time' (a number of s) and 'variable' ('component.variable'); no time"),
 ])
 def test_scenario_input_that_would_be_ignored_is_refused(tmp_path, name, text, message):
     """What a scenario file says but a run would not do is refused, naming it: events given

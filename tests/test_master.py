@@ -158,7 +158,7 @@ def test_a_hold_on_an_unconnected_input_or_parameter_is_a_set(lag_system):
             a.variability = variability  # the lag's parameters are fixed; as if tunable
             events = [scenario.Event(0.5, "A", "a", "hold", 2.0)]
             if variability == "fixed":
-                with pytest.raises(scenario.ScenarioError, match=r"A\.a: is fixed parameter; "
+                with pytest.raises(scenario.ScenarioError, match=r"A\.a: is a fixed parameter; "
                                    "only inputs and tunable parameters change during a run"):
                     scenario.ScenarioRunner(events, master, structure.units)
             else:
