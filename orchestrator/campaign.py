@@ -61,7 +61,8 @@ FIELDS = ["run", "wind_mps", "seed", "fault_time_s", "fault_phase_deg", "fault_p
           "status", "detected", "detection_delay_s", "false_alarm", "avg_distance_m",
           "max_distance_m", "min_altitude_m", "ground_contact_time_s", "loop_period_s",
           "no_aftc_avg_distance_m", "no_aftc_max_distance_m", "no_aftc_min_altitude_m",
-          "no_aftc_ground_contact_time_s", "replay_reference", "replay_fault"]
+          "no_aftc_ground_contact_time_s", "replay_reference", "replay_fault",
+          "replay_no_aftc"]
 COLUMNS = ("time", "aircraft.x", "aircraft.y", "aircraft.z", "controller.pos_L",
            "controller.pos_M")
 POSITIONS = (("top", 0.0), ("descending", 90.0), ("bottom", 180.0), ("ascending", 270.0))
@@ -93,15 +94,17 @@ def nearest_position(phase_deg: float) -> str:
     return min(POSITIONS, key=lambda p: abs((phase_deg - p[1] + 180.0) % 360.0 - 180.0))[0]
 
 
-def replay_commands(row: dict, stop_time: float, out: str, system: str = ""
-                    ) -> tuple[str, str]:
+def replay_commands(row: dict, stop_time: float, out: str, system: str = "",
+                    aftc_on: bool = True) -> tuple[str, str]:
     """The two `awes-cosim run` commands that recompute a row alone (``system``: the structure
-    and --replace arguments of a campaign on another system)."""
+    and --replace arguments of a campaign on another system): the no-fault run, and the fault
+    run with AFTC, or without it (``aftc_on`` false: the no_aftc_ figures of --no-aftc-too)."""
     common = (f"{system + ' ' if system else ''}--wind {row['wind_mps']} --seed {row['seed']} "
               f"--stop-time {stop_time:.17g} --no-plots")  # a stop time's every digit
     ref = shlex.quote(f"{out}/replay_{row['run']}_no_fault")
-    fault_out = shlex.quote(f"{out}/replay_{row['run']}_fault")
-    aftc = "--set=controller.aftc_enabled=true " if row.get("aftc_forced") else ""
+    fault_out = shlex.quote(f"{out}/replay_{row['run']}_{'fault' if aftc_on else 'no_aftc'}")
+    aftc = ("--set=controller.aftc_enabled=true " if row.get("aftc_forced") else ""
+            ) if aftc_on else "--no-aftc "
     return (f"awes-cosim run {common} --fault none --out {ref}",
             f"awes-cosim run {common} {aftc}--fault rudder-stuck "
             f"--fault-time {row['fault_time_s']} "
@@ -383,9 +386,12 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                         raise ClusterError(str(fut.exception()))  # or it fails every row it gets
                     row = task_row(fut, run, choices[run])
                     if row.get("fault_time_s") is not None:
+                        given = shlex.join(system + [f"--set={o}" for o in overrides])
                         row["replay_reference"], row["replay_fault"] = replay_commands(
-                            row, stop_time, str(out),
-                            shlex.join(system + [f"--set={o}" for o in overrides]))
+                            row, stop_time, str(out), given)
+                        if no_aftc_too:
+                            row["replay_no_aftc"] = replay_commands(
+                                row, stop_time, str(out), given, aftc_on=False)[1]
                     writer.writerow({k: _cell(row.get(k)) for k in FIELDS})
                     f.flush()
                     done[row["run"]] = {k: _cell(row.get(k)) for k in FIELDS}
@@ -657,5 +663,8 @@ def run_command(args: argparse.Namespace) -> int:
           f"detected, {summary['false_alarms']} false alarms; detection delay "
           f"{fig('detection_delay_s', 's')}; max distance {fig('max_distance_m', 'm')}; lowest "
           f"altitude after the fault {fig('min_altitude_m', 'm', 'min')}")
+    if args.no_aftc_too:
+        print(f"without AFTC: max distance {fig('no_aftc_max_distance_m', 'm')}; lowest "
+              f"altitude after the fault {fig('no_aftc_min_altitude_m', 'm', 'min')}")
     print(f"results in {args.out}/ (campaign.csv, campaign_summary.json, campaign.png)")
     return 0 if summary["failed"] == 0 else 1

@@ -751,6 +751,30 @@ def test_a_campaign_row_replays_alone(campaign):
     assert again[1] == pytest.approx(float(row["max_distance_m"]), rel=1e-5)
 
 
+def test_a_no_aftc_row_replays_alone_too(built, tmp_path):
+    """--no-aftc-too: a row's replay_no_aftc command (with its replay_reference) gives the
+    no_aftc_ distances and lowest altitude of the row (they had no replay command)."""
+    import shlex
+
+    from orchestrator.cli import main
+
+    out = tmp_path / "c"
+    row = run_campaign(out, 1, workers=1, seed=7, stop_time=50.0, fault_after=20.0,
+                       no_aftc_too=True, progress=False, log=lambda _: None)[0]
+    assert row["status"] == "completed", row
+    assert "--no-aftc" not in row["replay_fault"]
+    for command in (row["replay_reference"], row["replay_no_aftc"]):
+        argv = shlex.split(command)
+        assert argv[:2] == ["awes-cosim", "run"]
+        assert main([*argv[1:], "--quiet"]) == 0  # on the ground too: a completed run
+    s = json.loads((out / "replay_0_no_aftc" / "summary.json").read_text())
+    assert s["aftc_enabled"] is False
+    for key, figure in (("no_aftc_avg_distance_m", "avg_distance_to_reference_m"),
+                        ("no_aftc_max_distance_m", "max_distance_to_reference_m"),
+                        ("no_aftc_min_altitude_m", "min_altitude_after_fault_m")):
+        assert s[figure] == pytest.approx(float(row[key]), rel=1e-5), key
+
+
 def test_cluster_workers_leave_no_files_behind(campaign):
     """The `dask worker` process ran with its own temporary folder: after it stops, the copies
     of the system and the extracted FMUs it held are gone (only Dask's scratch space is left)."""
