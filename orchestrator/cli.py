@@ -300,7 +300,13 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     except KeyboardInterrupt as err:
         terminated = isinstance(err, Terminated)
-        print(f"awes-cosim: {'terminated (SIGTERM)' if terminated else 'interrupted'}",
+        kept = ""
+        table = Path(args.out) / "campaign.csv" if args.command == "campaign" else None
+        if table is not None and table.exists():  # what a rerun of the command resumes from
+            rows = max(0, sum(1 for _ in table.open()) - 1)
+            kept = (f": {rows} row{'s' * (rows != 1)} in {table}; the same command again "
+                    "resumes the campaign")
+        print(f"awes-cosim: {'terminated (SIGTERM)' if terminated else 'interrupted'}{kept}",
               file=sys.stderr)
         return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
     except Exception as err:

@@ -612,9 +612,11 @@ def test_a_stopped_campaign_keeps_its_rows_and_leaves_no_files(built, tmp_path):
                  signal.SIGTERM)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 143, stderr
-    assert stderr.strip().splitlines()[-1] == "awes-cosim: terminated (SIGTERM)"
     with table.open() as f:
         rows = list(csv.DictReader(f))
+    assert stderr.strip().splitlines()[-1] == (
+        f"awes-cosim: terminated (SIGTERM): {len(rows)} row{'s' * (len(rows) != 1)} in "
+        f"{table}; the same command again resumes the campaign")
     assert 1 <= len(rows) < 8 and all(r["status"] == "completed" for r in rows)
     time.sleep(2.0)  # the nannies remove their workers' folders as they stop
     left = [p.relative_to(tmp) for p in tmp.rglob("*") if p.name.startswith("awes_")]
