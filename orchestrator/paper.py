@@ -23,7 +23,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .cli import add_cluster_options, add_study_options
+from .cli import add_cluster_options, add_study_options, add_timeout_option
+from .master import SimulationError
 from .parallel import (
     TRAJECTORY,
     dask_client,
@@ -107,7 +108,7 @@ def fault_points(ref: Columns, near: float = 35.0, earliest: float = EARLIEST) -
     bottoms = crossings(math.pi)
     bottoms = bottoms[bottoms >= earliest]
     if not len(bottoms):
-        raise RuntimeError("the no-failure run never passes the bottom of the loop")
+        raise SimulationError("the no-failure run never passes the bottom of the loop")
     bottom = float(bottoms[np.argmin(np.abs(bottoms - near))])
     out = {"bottom": bottom}
     after = bottom
@@ -115,7 +116,7 @@ def fault_points(ref: Columns, near: float = 35.0, earliest: float = EARLIEST) -
         later = crossings(target)
         later = later[later > after]
         if not len(later):
-            raise RuntimeError(f"the no-failure run ends before the {name} point after "
+            raise SimulationError(f"the no-failure run ends before the {name} point after "
                                f"{after:.1f} s")
         out[name] = after = float(later[0])
     return out
@@ -169,7 +170,7 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
               seed: int = 1, variants: bool = True, overrides: tuple[str, ...] = (),
               keep_runs: bool = False, structure: str | None = None,
               replace: tuple[str, ...] = (), scheduler_file: str | None = None,
-              log: Callable[[str], None] = print) -> dict:
+              log: Callable[[str], None] = print, timeout: float | None = None) -> dict:
     """Run the study and write its figures and tables into ``out``; returns the tables. It runs
     on the Dask scheduler at ``scheduler`` or the one that wrote ``scheduler_file``, else on a
     LocalCluster of ``workers``.
@@ -187,7 +188,7 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
         for changes in ((), *(v.overrides for v in VARIANTS if variants))
         for aftc in (True, False)))
     base = {"wind": wind, "seed": seed, "stop_time": 70.0, "plots": keep_runs,
-            "keep_files": keep_runs}
+            "keep_files": keep_runs, "timeout": timeout}
     studies = {"project": tuple(overrides)}
     if variants:
         studies.update({v.name: (*overrides, *v.overrides) for v in VARIANTS})
@@ -228,7 +229,7 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
                 + f" ({len(refs)}/{len(trunks)}, {time.perf_counter() - wall0:.0f} s)")
             flown = _flown(rs)
             if k == "project" and not flown:
-                raise RuntimeError("the no-failure run did not fly: "
+                raise SimulationError("the no-failure run did not fly: "
                                    f"{rs.get('error', rs['status'])}")
             if not flies[k] or not flown or not _kept_up(rs):
                 continue  # the variant does not fly without a fault: nothing to compare
@@ -357,6 +358,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--keep-runs", action="store_true",
                    help="keep every run's results.csv, summary.json and plots in DIR/runs/ "
                         "(about 9 MB per run)")
+    add_timeout_option(p, "each run (a no-failure run with its AFTC branches is one)")
     add_study_options(p, "every run of the study")
 
 
@@ -366,7 +368,7 @@ def run_command(args: argparse.Namespace) -> int:
                        seed=args.seed, variants=not args.no_variants,
                        overrides=tuple(args.overrides), keep_runs=args.keep_runs,
                        structure=args.structure, replace=tuple(args.replace),
-                       scheduler_file=args.scheduler_file)
+                       scheduler_file=args.scheduler_file, timeout=args.timeout)
     for r in tables["rows"]:
         print(f"  {r['point']:>3} {r['position']:10s} AFTC {'on ' if r['aftc'] else 'off'}: "
               f"delay {_fmt(r.get('detection_delay_s')) or '-':>6} s, distance avg "

@@ -49,6 +49,17 @@ def test_help_lists_the_commands_and_run_options():
         assert option in run.stdout
 
 
+def test_a_study_whose_no_failure_run_timed_out_says_so_in_one_line(built, tmp_path):
+    """paper --timeout 1: the no-failure run stops at the limit and the study ends with one
+    line saying why, exit 1 (it named a RuntimeError and pointed at --debug)."""
+    out = cli("paper", "--no-variants", "--timeout", "1", "--workers", "1", "--out",
+              str(tmp_path / "p"))
+    assert out.returncode == 1
+    assert re.fullmatch(r"awes-cosim: error: the no-failure run did not fly: timed out: more "
+                        r"than --timeout 1 s of wall-clock time( \(at t = [0-9.]+ s\))?",
+                        out.stderr.strip().splitlines()[-1]), out.stderr
+
+
 @pytest.mark.parametrize("command", ["paper", "campaign"])
 def test_local_workers_and_a_cluster_are_one_or_the_other(tmp_path, command):
     """--workers N with --scheduler (or --scheduler-file) is refused: the workers are the
