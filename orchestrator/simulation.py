@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import difflib
 import json
 import math
 import numbers
@@ -369,7 +370,10 @@ def assemble_parameters(structure: ssp.SystemStructure, variables: dict[str, dic
                              f"(components: {', '.join(variables)})")
         v = variables[comp].get(var)
         if v is None:
-            raise UsageError(f"{flag}: {comp} has no variable '{var}'")
+            near = difflib.get_close_matches(var, variables[comp], n=1) or [
+                n for n in variables[comp] if n.lower() == var.lower()]
+            raise UsageError(f"{flag}: {comp} has no variable '{var}'"
+                             + (f" (did you mean {near[0]}?)" if near else ""))
         if v.causality != "parameter" and v.causality != "input":
             raise UsageError(f"{flag}: {comp}.{var} is an {v.causality}, not a parameter")
         source = next((c.start for c in structure.connections if c.end == (comp, var)), None)

@@ -85,6 +85,8 @@ def test_an_out_that_is_a_file_is_one_line(tmp_path, command):
 @pytest.mark.parametrize("args, message", [
     (["--set", "nonsense"], "--set 'nonsense': expected component.parameter=value"),
     (["--set", "controller.nope=1"], "--set controller.nope=1: controller has no variable 'nope'"),
+    (["--set", "aircraft.Mass=5"], "--set aircraft.Mass=5: aircraft has no variable 'Mass' (did "
+     "you mean mass?)"),
     (["--set", "controller.k_c=abc"], "--set controller.k_c=abc: 'abc' is not a valid Real"),
     (["--set", "pilot.k_c=1"], "--set pilot.k_c=1: no component 'pilot'"),
     (["--variant", "bogus"], "--variant bogus: no such variant"),
