@@ -398,7 +398,7 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                     bar.step()
         bar.close()
         rows = [done[i] for i in sorted(done)]  # what campaign.csv holds, also beyond --runs
-        plot_campaign(rows, out, no_aftc_too)
+        plot_campaign(rows, out, no_aftc_too, (wind_min, wind_max), fault_value_max)
         (out / "campaign_summary.json").write_text(json.dumps(summarize_campaign(
             rows, wind_min, wind_max, fault_value_max=fault_value_max), indent=2) + "\n")
     return rows
@@ -569,42 +569,75 @@ def _num(rows: list[dict], key: str) -> np.ndarray:
     return np.array(out)
 
 
-def plot_campaign(rows: list[dict], out: Path, no_aftc_too: bool) -> None:
-    """Detection delay and maximum distance against wind speed (coloured by the stuck angle
-    when it was drawn; rows whose AFTC run reached the ground ringed)."""
+def plot_campaign(rows: list[dict], out: Path, no_aftc_too: bool,
+                  wind_range: tuple[float, float] | None = None,
+                  fault_value_max: float = 0.0) -> None:
+    """Detection delay and maximum distance against wind speed over the campaign's
+    ``wind_range`` (coloured by the stuck angle on +/-``fault_value_max`` deg when it was drawn;
+    rows whose AFTC run reached the ground ringed). With the runs without AFTC the distance axis
+    is logarithmic, so the AFTC rows stay readable beside distances ten times theirs."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
     if not rows:
         return
     wind = _num(rows, "wind_mps")
     angle = np.nan_to_num(_num(rows, "fault_value_deg"))
+    distance = _num(rows, "max_distance_m")
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
-    style = {"s": 14}
-    if np.any(angle != 0):
-        limit = float(np.abs(angle).max())
-        style.update(c=angle, cmap="coolwarm", vmin=-limit, vmax=limit)
-    points = axes[0].scatter(wind, _num(rows, "detection_delay_s"), **style)
+    limit = fault_value_max if fault_value_max > 0 else float(np.abs(angle).max())
+    coloured = limit > 0  # by the angle, on the scale of the draw rather than of the angles drawn
+    # legend markers in a neutral grey when the colour is the angle's
+    marker_color, cross_color = ("0.35", "0.35") if coloured else ("tab:blue", "tab:red")
+
+    def style(color: str, cross: bool = False) -> dict:
+        """clip_on: a row at the edge of the wind range shows whole; a dark rim (a heavier
+        cross): a marker near 0 deg, light grey on the colour map, stays visible."""
+        return {"s": 20 if cross else 16, "clip_on": False,
+                **({"linewidths": 1.3} if cross else {"edgecolors": "0.25", "linewidths": 0.4}),
+                **({"c": angle, "cmap": "coolwarm", "vmin": -limit, "vmax": limit} if coloured
+                   else {"color": color})}
+
+    points = axes[0].scatter(wind, _num(rows, "detection_delay_s"), **style(marker_color))
     axes[0].set(xlabel="mean wind (m/s)", ylabel="detection delay (s)",
                 title="Rudder fault detection delay")
-    axes[1].scatter(wind, _num(rows, "max_distance_m"), label="AFTC", **style)
+    axes[0].set_ylim(bottom=0.0)
+    axes[1].scatter(wind, distance, **style(marker_color))
+    handles = [Line2D([], [], ls="", marker="o", ms=4, color=marker_color, label="AFTC")]
     crashed = np.array([bool(r.get("ground_contact_time_s")) for r in rows])
     if crashed.any():
-        axes[1].scatter(wind[crashed], _num(rows, "max_distance_m")[crashed], s=60,
-                        facecolors="none", edgecolors="k", label="AFTC: ground contact")
-    if "c" in style:
+        axes[1].scatter(wind[crashed], distance[crashed], s=60, facecolors="none",
+                        edgecolors="k", clip_on=False)
+        handles.append(Line2D([], [], ls="", marker="o", ms=8, mfc="none", mec="k",
+                              label="AFTC: ground contact"))
+    if coloured:
         fig.colorbar(points, ax=axes, label="stuck rudder angle (deg)", shrink=0.9)
+    ylabel = "max distance over one loop (m)"
     if no_aftc_too:
-        axes[1].scatter(wind, _num(rows, "no_aftc_max_distance_m"), s=14, marker="x",
-                        label="no AFTC")
+        axes[1].scatter(wind, _num(rows, "no_aftc_max_distance_m"), marker="x",
+                        **style(cross_color, cross=True))
+        handles.append(Line2D([], [], ls="", marker="x", ms=4, color=cross_color,
+                              label="no AFTC"))
         axes[1].set_yscale("log")
-    axes[1].set(xlabel="mean wind (m/s)", ylabel="max distance over one loop (m)",
-                title="Distance to the no-fault path")
+        axes[1].yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+        axes[1].yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        axes[1].yaxis.set_minor_formatter(NullFormatter())
+        ylabel = "max distance over one loop (m, log scale)"
+    else:
+        axes[1].set_ylim(bottom=0.0)
+    axes[1].set(xlabel="mean wind (m/s)", ylabel=ylabel, title="Distance to the no-fault path")
+    if wind_range is not None:
+        lo, hi = wind_range
+        pad = 0.0 if hi > lo else 0.5  # a campaign at one wind speed
+        for ax in axes:
+            ax.set_xlim(lo - pad, hi + pad)
     for ax in axes:
         ax.grid(alpha=0.3)
-    axes[1].legend(fontsize=8)
+    axes[1].legend(handles=handles, fontsize=8)
     fig.savefig(out / "campaign.png", dpi=110)
     plt.close(fig)
 
