@@ -44,7 +44,7 @@ def _events(summary: dict) -> list[tuple[float, str, dict]]:
 def _finish(ax: Axes, summary: dict, ylabel: str, title: str,
             xlim: tuple[float, float] | None = None) -> None:
     for t, label, style in _events(summary):
-        if xlim is None or xlim[0] <= t <= xlim[1]:
+        if xlim is None or xlim[0] < t < xlim[1]:  # one on an edge would hide under the spine
             ax.axvline(t, lw=1.2, label=f"{label} ({t:.2f} s)", **style)
     if xlim is not None:
         ax.set_xlim(*xlim)
@@ -195,6 +195,9 @@ def reference_plot(res: Columns, ref: Columns, summary: dict, out: Path) -> Path
             f"Distance to the reference at equal times: average "
             f"{summary['avg_distance_to_reference_m']:.1f} m, maximum "
             f"{summary['max_distance_to_reference_m']:.1f} m", xlim=(t0, t1))
+    fault = summary.get("fault")
+    if fault and math.isclose(fault["time_s"], t0):  # its line would be the left spine
+        bottom.set_xlabel(f"time (s), from the fault ({t0:.2f} s)")
     bottom.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
     path = out / "reference.png"
     fig.savefig(path, dpi=110)
