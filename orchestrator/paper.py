@@ -305,7 +305,7 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
 
     runs = {key: v["columns"] for key, v in done.items() if v["columns"]}
     draw_all(out, project["columns"], runs, table, points["project"],
-             summary["loop_period_s"])
+             summary["loop_period_s"], {key: v["summary"] for key, v in done.items()})
     return tables
 
 

@@ -12,9 +12,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .plots import trajectory_3d
+from .plots import EVENT_STYLES, NOT_ARMED, trajectory_3d
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
 DEG = 180.0 / math.pi
@@ -29,15 +30,29 @@ def _save(fig: Figure, path: Path) -> None:
     plt.close(fig)
 
 
+def _events(ax: Axes, fault_time: float, detected: float | None, label: bool = True) -> None:
+    """The fault and its detection (the rotors take over), marked as a run's plots mark them."""
+    for t, name in ((fault_time, "fault"), (detected, "detected")):
+        if t is not None:
+            ax.axvline(t, lw=1.4, label=f"{name} ({t:.2f} s)" if label else None,
+                       **EVENT_STYLES[name])
+
+
 def _three(out: Path, name: str, title: str, ylabel: str,
            series: list[tuple[np.ndarray, np.ndarray]], fault_time: float,
-           hline: tuple[float, str] | None = None) -> None:
+           hline: tuple[float, str] | None = None, detected: float | None = None,
+           armed: float | None = None) -> None:
+    """The three scenarios; with ``detected`` its line, with ``armed`` the time before it
+    shaded as the detector's not armed, as in a run's residual.png."""
     fig, ax = plt.subplots(figsize=(8, 3.4), constrained_layout=True)
+    if armed is not None:
+        ax.axvspan(float(series[0][0][0]), armed, color=NOT_ARMED["color"],
+                   label=NOT_ARMED["label"], zorder=0)
     for (label, style), (t, y) in zip(SCENARIOS, series, strict=True):
         ax.plot(t, y, label=label, **style)
     if hline is not None:
-        ax.axhline(hline[0], color="tab:brown", ls="--", lw=1, label=hline[1])
-    ax.axvline(fault_time, color="tab:red", ls=":", lw=1, label="fault")
+        ax.axhline(hline[0], color="tab:brown", ls="-.", lw=1, label=hline[1])
+    _events(ax, fault_time, detected)
     ax.set(xlabel="time (s)", ylabel=ylabel, title=title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
@@ -45,14 +60,17 @@ def _three(out: Path, name: str, title: str, ylabel: str,
 
 
 def draw_all(out: Path, ref: dict, runs: dict, table: list[dict], points: dict,
-             period: float) -> None:
-    """Write fig08 ... fig17 into ``out``."""
+             period: float, summaries: dict | None = None) -> None:
+    """Write fig08 ... fig17 into ``out``; ``summaries`` (keyed as ``runs``) give Figs 11 and
+    13 the AFTC run's detection time and the time its detector is armed."""
     out = Path(out)
     tf = points["bottom"]
     no_aftc = runs.get(("project", "I", "bottom", False))
     aftc = runs.get(("project", "I", "bottom", True))
     if no_aftc is None or aftc is None:
         return
+    s = (summaries or {}).get(("project", "I", "bottom", True), {})
+    detected, armed = s.get("fault_detected_time_s"), s.get("detector_armed_s")
     three = (ref, no_aftc, aftc)
     _three(out, "fig08_rudder.png", "Fig. 8: rudder deflection", "delta_r (deg)",
            [(r["time"], r["aircraft.rudder"] * DEG) for r in three], tf)
@@ -60,7 +78,8 @@ def draw_all(out: Path, ref: dict, runs: dict, table: list[dict], points: dict,
            [(r["time"], -r["aircraft.z"]) for r in three], tf)
     _three(out, "fig11_residual.png", "Fig. 11: filtered R_2-norm of the residuals",
            "R_2-norm (rad/s^2)", [(r["time"], r["controller.residual_filtered"]) for r in three],
-           tf, hline=(10.0, "threshold"))
+           tf, hline=(s.get("residual_threshold", 10.0), "threshold"), detected=detected,
+           armed=armed)
     trajectory_3d([(ref, "no failure", REF_STYLE),
                    (no_aftc, "rudder failure, no AFTC", {"color": "k", "lw": 0.8})],
                   out / "fig09_trajectory_no_aftc.png", "Fig. 9: without AFTC")
@@ -74,11 +93,12 @@ def draw_all(out: Path, ref: dict, runs: dict, table: list[dict], points: dict,
         ax.plot(t, aftc[f"aircraft.surface_moment_{axis}"], label="surfaces", lw=1.0)
         ax.plot(t, aftc[f"controller.desired_moment_{axis}"], label="desired M_d", lw=1.0)
         ax.plot(t, aftc[f"aircraft.rotor_moment_{axis}"], label="rotors", lw=0.8)
-        ax.axvline(tf, color="tab:red", ls=":", lw=1)
+        _events(ax, tf, detected, label=ax is axes[0])
         ax.set_ylabel(f"M_{axis} (N m)")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8, ncol=3)
     axes[0].set_title("Fig. 13: moments about the body axes, rudder failure with AFTC")
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", fontsize=8,
+               ncol=5)  # below the panels: inside one, five entries cover its curves
     axes[-1].set_xlabel("time (s)")
     axes[-1].set_xlim(tf - 5, min(t[-1], tf + 25))
     _save(fig, out / "fig13_moments.png")

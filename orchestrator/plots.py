@@ -25,19 +25,26 @@ RPM = 60.0 / (2.0 * math.pi)
 DEG = 180.0 / math.pi
 
 
+# How every plot (and the paper's figures) marks the events of a run, and the time before the
+# detector is armed.
+EVENT_STYLES = {"fault": {"color": "tab:red", "ls": "--"},
+                "detected": {"color": "tab:purple", "ls": ":"},
+                "ground contact": {"color": "black", "ls": "-"}}
+NOT_ARMED = {"color": "0.9", "label": "detector not armed yet"}
+
+
 def _events(summary: dict) -> list[tuple[float, str, dict]]:
     """(time, label, style) of the fault and its detection, as every plot marks them."""
     out = []
     end = summary.get("sim_time_s")
     fault = summary.get("fault")
     if fault and (end is None or fault["time_s"] <= end):  # not a fault after the end
-        out.append((fault["time_s"], "fault", {"color": "tab:red", "ls": "--"}))
+        out.append((fault["time_s"], "fault", EVENT_STYLES["fault"]))
     if summary.get("fault_detected_time_s") is not None:
-        out.append((summary["fault_detected_time_s"], "detected",
-                    {"color": "tab:purple", "ls": ":"}))
+        out.append((summary["fault_detected_time_s"], "detected", EVENT_STYLES["detected"]))
     if summary.get("ground_contact_time_s") is not None:
         out.append((summary["ground_contact_time_s"], "ground contact",
-                    {"color": "black", "ls": "-"}))
+                    EVENT_STYLES["ground contact"]))
     return out
 
 
@@ -60,8 +67,8 @@ def _series(res: np.ndarray, summary: dict, out: Path, name: str, ylabel: str,
             shade: tuple[float | None, str] | None = None) -> Path:
     fig, ax = plt.subplots(figsize=(9, 3.2), constrained_layout=True)
     if shade is not None and shade[0] is not None:  # (until, label): a span from the start
-        ax.axvspan(float(res["time"][0]), min(shade[0], float(res["time"][-1])), color="0.9",
-                   label=shade[1])
+        ax.axvspan(float(res["time"][0]), min(shade[0], float(res["time"][-1])),
+                   color=NOT_ARMED["color"], label=shade[1])
     for y, label, style in curves:
         ax.plot(res["time"], y, style, lw=1.0, label=label)
     for value, label, style in hlines:
@@ -241,7 +248,7 @@ def plot_run(res: np.ndarray, summary: dict, out: Path,
                           (res["controller.residual_filtered"], "filtered", "-")],
                          "Fault-detection residual",
                          hlines=[(summary.get("residual_threshold"), "threshold", "-.")],
-                         shade=(summary.get("detector_armed_s"), "detector not armed yet")))
+                         shade=(summary.get("detector_armed_s"), NOT_ARMED["label"])))
     paths.append(rotor_speeds(res, summary, out))
     if reference is not None and summary.get("reference_window_s"):
         paths.append(reference_plot(res, reference, summary, out))
