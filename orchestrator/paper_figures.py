@@ -20,8 +20,11 @@ if TYPE_CHECKING:
 
 DEG = 180.0 / math.pi
 REF_STYLE = {"color": "0.55", "lw": 3.0}
-SCENARIOS = (("no failure", REF_STYLE), ("failure without AFTC", {"color": "tab:red", "lw": 1.0}),
-             ("failure with AFTC", {"color": "k", "lw": 1.0}))
+# The two failure runs fly alike up to the detection, and their stuck rudders stay alike after
+# it (Fig 8): the run with AFTC dashed over the wider one without, so both show where they meet.
+SCENARIOS = (("no failure", REF_STYLE),
+             ("failure without AFTC", {"color": "tab:red", "lw": 1.8}),
+             ("failure with AFTC", {"color": "k", "lw": 1.0, "ls": (0, (4, 2))}))
 POINT_COLORS = {"I": "tab:blue", "II": "tab:orange", "III": "tab:green", "IV": "tab:purple"}
 
 
