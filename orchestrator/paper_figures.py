@@ -25,6 +25,7 @@ REF_STYLE = {"color": "0.55", "lw": 3.0}
 SCENARIOS = (("no failure", REF_STYLE),
              ("failure without AFTC", {"color": "tab:red", "lw": 1.8}),
              ("failure with AFTC", {"color": "k", "lw": 1.0, "ls": (0, (4, 2))}))
+TARGET_M = 10.0  # the project's acceptance target: with AFTC, average and maximum at most 10 m
 POINT_COLORS = {"I": "tab:blue", "II": "tab:orange", "III": "tab:green", "IV": "tab:purple"}
 
 
@@ -126,13 +127,24 @@ def draw_all(out: Path, ref: dict, runs: dict, table: list[dict], points: dict,
         rows = [r for r in table if r["aftc"] == aftc_on and "avg_distance_m" in r]
         fig, ax = plt.subplots(figsize=(6, 3.4), constrained_layout=True)
         x = np.arange(len(rows))
-        ax.bar(x - 0.2, [r["avg_distance_m"] for r in rows], 0.4, label="average")
-        ax.bar(x + 0.2, [r["max_distance_m"] for r in rows], 0.4, label="maximum")
+        for dx, key, label in ((-0.2, "avg_distance_m", "average"),
+                               (0.2, "max_distance_m", "maximum")):
+            bars = ax.bar(x + dx, [r[key] for r in rows], 0.4, label=label)
+            # the values, as Figs 16 and 17 stand side by side on scales 8 times apart; on
+            # white, so the target line does not run through them
+            ax.bar_label(bars, fmt="%.1f", fontsize=7, padding=2,
+                         bbox={"fc": "white", "ec": "none", "pad": 0.5})
+        ax.axhline(TARGET_M, color="k", ls="--", lw=1.0, zorder=0.9,  # behind the bars
+                   label=f"project target with AFTC: at most {TARGET_M:g} m")
+        top = max([TARGET_M, *(r[k] for r in rows for k in ("avg_distance_m", "max_distance_m"))])
+        ax.set_ylim(0.0, 1.3 * top)  # room for the values and the legend above the bars
         ax.set_xticks(x, [f"{r['point']}\n{r['position']}" for r in rows])
         ax.set(ylabel="distance (m)",
                title=f"Fig. {fig_no}: distance to the no-failure path over one loop "
                      f"({period:.1f} s), {'with' if aftc_on else 'without'} AFTC")
         ax.title.set_fontsize(9)
         ax.grid(alpha=0.3, axis="y")
-        ax.legend(fontsize=8)
+        handles, labels = ax.get_legend_handles_labels()  # the bars first, then the target
+        ax.legend(handles[1:] + handles[:1], labels[1:] + labels[:1], fontsize=8, ncol=3,
+                  loc="upper center")
         _save(fig, out / f"fig{fig_no}_distance_{'aftc' if aftc_on else 'no_aftc'}.png")
