@@ -74,7 +74,7 @@ _KEPT_DICTS: list[dict] = []  # see the module docstring: pythonfmu 0.7 over-rel
 # not its state: a state set into another instance keeps that instance's
 _STRUCTURE = frozenset({"vars", "log_queue", "_cache", "_units", "_outputs", "_real_names",
                         "_real_inputs", "_bounds", "instance_name", "resources", "visible",
-                        "guid", "_fixed", "_tunable", "_names"})
+                        "guid", "_fixed", "_tunable", "_names", "_free"})
 _STATE_FORMAT = 2  # 2: the build (entry module name) in the header
 
 _CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input,
@@ -122,6 +122,7 @@ class AwesSlave(Fmi2Slave):
         self._names: dict[int, str] = {}  # value reference -> name, every settable variable
         self._fixed: set[int] = set()  # fixed parameters: settable until initialization ends
         self._tunable: dict[int, str] = {}  # tunable parameters: range checked when set
+        self._free: set[int] = set()  # unbounded inputs: settable any time, nothing to check
         self._stepping = False  # initialization has ended
         module = sys.modules.get(type(self).__module__)
         if module is not None:
@@ -204,6 +205,8 @@ class AwesSlave(Fmi2Slave):
         if causality == "parameter":
             (self._tunable.__setitem__(var.value_reference, name) if tunable
              else self._fixed.add(var.value_reference))
+        elif causality == "input" and name not in self._bounds:
+            self._free.add(var.value_reference)
         if vtype is Real:
             self._units[name] = unit
             self._real_names[var.value_reference] = name
@@ -260,7 +263,7 @@ class AwesSlave(Fmi2Slave):
             return super().get_real(vrs)  # raises pythonfmu's error for a non-Real reference
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
-        if self._stepping or any(vr not in self._real_inputs for vr in vrs):
+        if not self._free.issuperset(vrs):  # the inputs a master sets every step: no check
             self._check_set(vrs, values)
         try:
             names = self._real_inputs
