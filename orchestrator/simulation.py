@@ -492,12 +492,11 @@ def master_options(opt: RunOptions, structure: ssp.SystemStructure,
         raise UsageError(f"--algorithm {mopt.algorithm}: expected {' or '.join(ssp.ALGORITHMS)}")
     if opt.order is not None:
         given = ",".join(opt.order)
-        wrong = [f"no component {', '.join(repr(n) for n in unknown)}"
-                 for unknown in [[n for n in opt.order if n not in slaves]] if unknown]
-        wrong += [f"{', '.join(sorted({n for n in opt.order if opt.order.count(n) > 1}))} "
-                  "named twice"] if len(set(opt.order)) < len(opt.order) else []
-        wrong += [f"{', '.join(missing)} missing"
-                  for missing in [[n for n in slaves if n not in opt.order]] if missing]
+        unknown = [repr(n) for n in opt.order if n not in slaves]
+        twice = sorted({n for n in opt.order if opt.order.count(n) > 1})
+        missing = [n for n in slaves if n not in opt.order]
+        forms = {"no component {}": unknown, "{} named twice": twice, "{} missing": missing}
+        wrong = [form.format(", ".join(names)) for form, names in forms.items() if names]
         if wrong:
             raise UsageError(f"--order {given}: {'; '.join(wrong)} (name every component "
                              f"once: {', '.join(slaves)})")

@@ -347,8 +347,9 @@ def test_a_tunable_parameter_set_during_a_run_acts(built, name):
 def test_what_can_be_set_when_follows_fmi(built):
     """FMI 2.0 (3.2.3, 4.2.4): outputs are never set; fixed parameters until initialization
     ends, in any order and out of range on the way (checked when it is entered); after it a
-    fixed parameter is refused, as is a tunable one out of range, naming the variable. Each
-    refusal is fatal for its instance (pythonfmu 0.7), which is then left alone."""
+    fixed parameter is refused, as is a tunable one out of range, naming the variable, and a
+    String outside its choices when initialization is entered. Each refusal is fatal for its
+    instance (pythonfmu 0.7), which is then left alone."""
     from fmpy.fmi1 import FMICallException
 
     def fresh(name: str):
@@ -384,6 +385,13 @@ def test_what_can_be_set_when_follows_fmi(built):
     fmu.setReal([refs["force_ref"]], [650.0])  # tunable, in range
     fmu.doStep(0.0, 0.01)
     assert "force_ref = -5 N: must be at least 0" in refused(s, "force_ref", -5.0)
+
+    s, fmu, refs = fresh("controller")  # a String's choices: when initialization is entered
+    fmu.setString([refs["saturation_mode"]], ["bogus"])
+    with pytest.raises(FMICallException):
+        fmu.enterInitializationMode()
+    assert "saturation_mode = 'bogus': must be one of scaled, offset" in " ".join(
+        text for _, _, text in s.messages)
 
 
 def test_each_fmu_saves_restores_and_serializes_its_state(built, tmp_path, ideal_winch):

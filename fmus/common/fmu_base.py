@@ -74,7 +74,7 @@ _KEPT_DICTS: list[dict] = []  # see the module docstring: pythonfmu 0.7 over-rel
 # not its state: a state set into another instance keeps that instance's
 _STRUCTURE = frozenset({"vars", "log_queue", "_cache", "_units", "_outputs", "_real_names",
                         "_real_inputs", "_bounds", "instance_name", "resources", "visible",
-                        "guid", "_fixed", "_tunable", "_names", "_free"})
+                        "guid", "_fixed", "_names", "_free"})
 _STATE_FORMAT = 2  # 2: the build (entry module name) in the header
 
 _CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input,
@@ -121,7 +121,6 @@ class AwesSlave(Fmi2Slave):
         self._choices: dict[str, tuple[str, ...]] = {}
         self._names: dict[int, str] = {}  # value reference -> name, every settable variable
         self._fixed: set[int] = set()  # fixed parameters: settable until initialization ends
-        self._tunable: dict[int, str] = {}  # tunable parameters: range checked when set
         self._free: set[int] = set()  # unbounded inputs: settable any time, nothing to check
         self._stepping = False  # initialization has ended
         module = sys.modules.get(type(self).__module__)
@@ -202,9 +201,8 @@ class AwesSlave(Fmi2Slave):
         self.register_variable(var)
         if causality != "output":
             self._names[var.value_reference] = name
-        if causality == "parameter":
-            (self._tunable.__setitem__(var.value_reference, name) if tunable
-             else self._fixed.add(var.value_reference))
+        if causality == "parameter" and not tunable:
+            self._fixed.add(var.value_reference)
         elif causality == "input" and name not in self._bounds:
             self._free.add(var.value_reference)
         if vtype is Real:
@@ -283,12 +281,10 @@ class AwesSlave(Fmi2Slave):
 
     def set_string(self, vrs: list[int], values: list[str]) -> None:
         self._check_set(vrs)
-        if self._stepping:
-            for vr, value in zip(vrs, values, strict=False):
-                choices = self._choices.get(self._names[vr])
-                if choices is not None and value not in choices:
-                    raise ValueError(f"{self._names[vr]} = {value!r}: must be one of "
-                                     f"{', '.join(choices)}")
+        for vr, value in zip(vrs, values, strict=False) if self._stepping else ():
+            out = self._not_a_choice(self._names[vr], value)
+            if out:
+                raise ValueError(out)
         super().set_string(vrs, values)
 
     def check_parameters(self) -> None:
@@ -298,10 +294,17 @@ class AwesSlave(Fmi2Slave):
                                strict)
             if out:
                 raise ValueError(out)
-        for name, choices in self._choices.items():
-            if getattr(self, name) not in choices:
-                raise ValueError(f"{name} = {getattr(self, name)!r}: must be one of "
-                                 f"{', '.join(choices)}")
+        for name in self._choices:
+            out = self._not_a_choice(name, getattr(self, name))
+            if out:
+                raise ValueError(out)
+
+    def _not_a_choice(self, name: str, value: str) -> str:
+        """'' if a String ``name`` may take ``value`` (its declared choices, if any), else why."""
+        choices = self._choices.get(name)
+        if choices is None or value in choices:
+            return ""
+        return f"{name} = {value!r}: must be one of {', '.join(choices)}"
 
     def setup(self) -> None:
         """Build the physics objects from the current parameter values."""
