@@ -658,7 +658,7 @@ def test_sideslip_deflections_and_pitch_rate_push_and_turn_the_right_way(aero):
       to the left (dihedral, C_l,beta < 0), nose to the right into the air (C_n,beta > 0);
     - rudder +: side force to the right, yaw to the left, roll to the right;
     - elevator + (trailing edge down): more lift (up, -z body), nose down;
-    - pitch rate: more lift (C_L,q > 0);
+    - pitch rate: more lift (C_L,q > 0); roll and yaw rates: the side force of C_Y,p, C_Y,r;
     - aileron: roll and yaw of C_l,da and C_n,da;
     each of the size C qbar S (b or c) times the angle or normalised rate, and the
     surface_moment output is the deflection terms alone."""
@@ -707,6 +707,13 @@ def test_sideslip_deflections_and_pitch_rate_push_and_turn_the_right_way(aero):
     rate = 0.3
     f, _, _ = loads(rates=(0.0, rate, 0.0))
     assert f[2] - f0[2] == pytest.approx(-qs * d["CL_q"] * rate * P.c / (2 * V), rel=1e-9)
+    for axis, name in ((0, "CY_p"), (2, "CY_r")):  # the side force of roll and yaw rates
+        rates = [0.0, 0.0, 0.0]
+        rates[axis] = rate
+        f, _, _ = loads(rates=tuple(rates))
+        side_rate = qs * aero.derivative(name, 0.0) * rate * P.b / (2 * V)
+        assert abs(side_rate) > 0.1
+        assert f - f0 == pytest.approx([0.0, side_rate, 0.0], rel=1e-9, abs=1e-9), name
     da = math.radians(4.0)
     _, m, s = loads(deflections=(da, 0.0, 0.0))
     aileron = np.array([qs * P.b * d["Cl_da"] * da, 0.0, qs * P.b * d["Cn_da"] * da])
