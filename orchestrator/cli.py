@@ -181,6 +181,14 @@ def _run(args: argparse.Namespace) -> int:
     result = simulate(opt)
     if not args.quiet:
         print(report(result.summary, result.out_dir))
+    fault = result.summary.get("fault")
+    later = [e for e in result.summary.get("scenario", []) if fault and e["time_s"] >
+             fault["time_s"] and e["variable"].startswith("aircraft.rudder_stuck")]
+    if later:  # the README's stuck.toml without --fault none, say
+        print(f"awes-cosim: note: {later[0]['variable']} changes at {later[0]['time_s']:g} s, "
+              f"after the fault summary.json describes, at {fault['time_s']:g} s "
+              f"({fault['origin']}), from which the detection and distances count; "
+              "--fault none leaves the fault to the scenario", file=sys.stderr)
     for name, w in result.summary.get("fmu_warnings", {}).items():
         print(f"awes-cosim: warning: {name} logged {w['count']} warning"
               f"{'s' if w['count'] > 1 else ''} (the first: {w['first']})", file=sys.stderr)

@@ -637,6 +637,25 @@ def test_a_stopped_campaign_keeps_its_rows_and_leaves_no_files(built, tmp_path):
     assert left == []
 
 
+def test_a_scenario_that_moves_the_rudder_after_the_fault_gets_a_note(built, tmp_path):
+    """The README's stuck.toml without --fault none: the default fault at 35 s comes first and
+    is what summary.json describes; a note on stderr says the scenario changes the rudder
+    later, and how to leave the fault to it. With --fault none there is no note."""
+    scenario = tmp_path / "stuck.toml"
+    scenario.write_text('[[event]]\ntime = 36.0\nvariable = "aircraft.rudder_stuck_angle"\n'
+                        'value = -3.0\nunit = "deg"\n')
+    common = ["run", "--scenario", str(scenario), "--stop-time", "36.5", "--quiet",
+              "--no-plots"]
+    out = cli(*common, "--out", str(tmp_path / "a"))
+    assert out.returncode == 0, out.stderr
+    assert out.stderr.strip() == (
+        "awes-cosim: note: aircraft.rudder_stuck_angle changes at 36 s, after the fault "
+        "summary.json describes, at 35 s (the default --fault-time 35), from which the "
+        "detection and distances count; --fault none leaves the fault to the scenario")
+    quiet = cli(*common, "--fault", "none", "--out", str(tmp_path / "b"))
+    assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr
+
+
 def test_scenario_file_events_and_command_line_fault(built, tmp_path):
     """A TOML scenario sticks the rudder at 3 deg at 1 s; the applied rudder holds 3 deg."""
     scenario = tmp_path / "s.toml"
