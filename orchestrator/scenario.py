@@ -140,8 +140,16 @@ class ScenarioRunner:
         self.master = master
         self.events = sorted(events, key=lambda e: e.time)
         self.applied: list[tuple[float, Event]] = []
+        held: set[str] = set()
         for e in self.events:
             self._check(e, units)
+            if e.action == "hold":
+                held.add(e.target)
+            elif e.action == "release":  # one that gives nothing back would be ignored
+                if e.target not in held:
+                    raise ScenarioError(f"{e.origin}: {e.target}: 'release' at {e.time:g} s, "
+                                        "but no 'hold' event holds it before")
+                held.discard(e.target)
 
     def _check(self, e: Event, units: dict[str, ssp.Unit]) -> None:
         slaves = self.master.slaves

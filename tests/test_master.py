@@ -570,6 +570,18 @@ def test_integer_and_boolean_connections_carry_their_values(discrete_system, alg
     assert np.allclose(r["probe.scaled"][1:], (0.5 * seen + 1.0) * seen)  # gain = 0.5 level + 1
 
 
+def test_a_release_of_an_input_nothing_holds_is_refused(lag_system):
+    """A 'release' with no 'hold' before it (or after a release already gave the input back)
+    would change nothing: refused, naming the event, instead of recorded as applied."""
+    for events in ([scenario.Event(1.0, "B", "u", "release", None, origin="s.toml: event 1")],
+                   [scenario.Event(0.5, "B", "u", "hold", 0.0),
+                    scenario.Event(0.7, "B", "u", "release", None),
+                    scenario.Event(0.9, "B", "u", "release", None, origin="s.toml: event 3")]):
+        with pytest.raises(scenario.ScenarioError, match=r"^s\.toml: event \d: B\.u: 'release' "
+                           r"at 0?\.?\d+ s, but no 'hold' event holds it before$"):
+            run(lag_system, "gauss-seidel", 0.01, events=events)
+
+
 def test_a_connected_boolean_input_can_be_held_and_released(discrete_system):
     """hold probe.flag = true from 0.045 s, release at 0.075 s: the probe sees true in between
     whatever the counter says, and the counter's value again after."""
