@@ -211,7 +211,8 @@ def report(s: dict, out_dir: Path) -> str:
         return (text[1:] if text.startswith("-") and float(text) == 0.0 else text) + unit
 
     lines = [f"status {s['status']}: {s['sim_time_s']:.6g} s simulated in "
-             f"{s['wall_time_s']:.1f} s ({f('real_time_factor', unit='x')} real time)"]
+             f"{s['wall_time_s']:.1f} s ({f('real_time_factor', unit='x')} real time, loading "
+             "the FMUs included)"]
     fault = s.get("fault")
     if fault and fault["time_s"] > s["sim_time_s"]:
         end = ("after the end of the run: not injected" if s["status"] == "completed" else

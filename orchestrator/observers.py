@@ -124,7 +124,7 @@ class Progress(Observer):
         n = int(frac * self.width)
         rtf = (t - self.t0) / max(now - self.wall0, 1e-9)
         self.stream.write(f"\r[{'#' * n}{'.' * (self.width - n)}] {t:7.2f} / {self.t1:.2f} s "
-                          f"({rtf:5.1f}x real time)")
+                          f"({rtf:5.1f}x real time stepping)")
         self.stream.flush()
 
     def finish(self) -> None:
