@@ -193,13 +193,17 @@ def files_digest(files: list[Path], root: Path) -> str:
 
 
 def rotor_table_key(source: Path = FMU_SOURCE) -> str:
-    """Cache key of the default rotor tables: the parameters and grid they are solved for and
-    the code that solves them (fmus/common/rotor.py and what it imports, under ``source``)."""
+    """Cache key of the default rotor tables: the parameters and grid they are solved for, the
+    code that solves them (fmus/common/rotor.py and what it imports, under ``source``) and the
+    numpy it runs on."""
+    import numpy
+
     from fmus.common.rotor import RotorParams, TableGrid
 
     code = files_digest(imported_sources(source / "common" / "rotor.py", source.parent),
                         source.parent)
-    return hashlib.sha256(repr((RotorParams(), TableGrid(), code)).encode()).hexdigest()[:12]
+    return hashlib.sha256(repr((RotorParams(), TableGrid(), code, numpy.__version__)).encode()
+                          ).hexdigest()[:12]
 
 
 def rotor_table_file(cache_dir: Path) -> Path:
@@ -457,11 +461,21 @@ def build_inputs(root: Path = REPO) -> list[Path]:
     return sorted(files)
 
 
+_TOOLS = ("pythonfmu", "numpy")  # what packs the FMUs, what solves the rotor tables
+
+
+def _tool_versions() -> dict[str, str]:
+    import importlib
+
+    return {name: importlib.import_module(name).__version__ for name in _TOOLS}
+
+
 def manifest(root: Path = REPO) -> dict:
     """What a build of the project at ``root`` is made from: the content digest of every input
-    file (by path relative to ``root``) and the pythonfmu version that packs the FMUs."""
+    file (by path relative to ``root``), the pythonfmu version that packs the FMUs and the
+    numpy version that solves the rotor tables."""
     root = root.resolve()
-    return {"format": _MANIFEST_FORMAT, "pythonfmu": pythonfmu.__version__,
+    return {"format": _MANIFEST_FORMAT, **_tool_versions(),
             "files": {f.relative_to(root).as_posix(): hashlib.sha256(f.read_bytes()).hexdigest()
                       for f in build_inputs(root)}}
 
@@ -477,7 +491,7 @@ def staleness(build_dir: Path | None = None, root: Path = REPO) -> str:
     """Why ``build_dir`` (default build/) needs a build of the project at ``root``, as one
     line ('fmus/winch/model.py changed'), or '' when it is up to date: its manifest records
     the inputs of the current sources (by content, so a checkout that only touches files keeps
-    it up to date) and the pythonfmu version in use, and every output is there."""
+    it up to date) and the pythonfmu and numpy versions in use, and every output is there."""
     build_dir = build_dir or BUILD_DIR
     return _difference(_recorded(build_dir), manifest(root), build_dir, root)
 
@@ -494,8 +508,9 @@ def _difference(recorded: dict | None, current: dict, build_dir: Path, root: Pat
     if recorded is None or recorded.get("format") != current["format"] \
             or not isinstance(recorded.get("files"), dict):
         return f"no complete build in {build_dir}"
-    if recorded.get("pythonfmu") != current["pythonfmu"]:
-        return f"built with pythonfmu {recorded.get('pythonfmu')}, {current['pythonfmu']} in use"
+    for tool in _TOOLS:
+        if recorded.get(tool) != current[tool]:
+            return f"built with {tool} {recorded.get(tool)}, {current[tool]} in use"
     old, new = recorded["files"], current["files"]
     changes = [f"{name} {what}" for name, what in sorted(
         [(n, "removed") for n in old.keys() - new.keys()]

@@ -71,8 +71,9 @@ def test_tables_solved_for_new_code_replace_the_older_ones(tmp_path, monkeypatch
 def test_the_staleness_check_follows_contents_files_and_pythonfmu(built, tmp_path):
     """The build is up to date after it is made and while its inputs keep their contents
     (whatever their mtimes); a changed, removed or added input, a module the builder imports
-    (ssp.py, __init__.py with the version), another pythonfmu or a missing output make it
-    stale, each with its reason. A module the builder does not run changes nothing."""
+    (ssp.py, __init__.py with the version), another pythonfmu or numpy (which solves the rotor
+    tables) or a missing output make it stale, each with its reason. A module the builder does
+    not run changes nothing."""
     assert build.staleness(build.BUILD_DIR) == ""
     root = tmp_path / "project"
     for part in ("fmus", "ssp", "orchestrator"):
@@ -110,6 +111,11 @@ def test_the_staleness_check_follows_contents_files_and_pythonfmu(built, tmp_pat
 
     (folder / build.MANIFEST).write_text(json.dumps({**recorded, "pythonfmu": "0.6.2"}))
     assert build.staleness(folder, root).startswith("built with pythonfmu 0.6.2")
+    (folder / build.MANIFEST).write_text(json.dumps({**recorded, "numpy": "1.0.0"}))
+    assert build.staleness(folder, root).startswith("built with numpy 1.0.0")  # the tables'
+    old = {k: v for k, v in recorded.items() if k != "numpy"}  # a manifest of before numpy
+    (folder / build.MANIFEST).write_text(json.dumps(old))
+    assert build.staleness(folder, root).startswith("built with numpy None")
     (folder / build.MANIFEST).write_text(json.dumps(recorded))
     (folder / "ssp" / "no_aftc.ssp").unlink()
     assert build.staleness(folder, root) == f"{folder / 'ssp' / 'no_aftc.ssp'} missing"
