@@ -74,7 +74,7 @@ _KEPT_DICTS: list[dict] = []  # see the module docstring: pythonfmu 0.7 over-rel
 # not its state: a state set into another instance keeps that instance's
 _STRUCTURE = frozenset({"vars", "log_queue", "_cache", "_units", "_outputs", "_real_names",
                         "_real_inputs", "_bounds", "instance_name", "resources", "visible",
-                        "guid", "_fixed", "_names", "_free"})
+                        "guid", "_fixed", "_names", "_free", "tunable_parameters"})
 _STATE_FORMAT = 2  # 2: the build (entry module name) in the header
 
 _CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input,
@@ -122,6 +122,7 @@ class AwesSlave(Fmi2Slave):
         self._names: dict[int, str] = {}  # value reference -> name, every settable variable
         self._fixed: set[int] = set()  # fixed parameters: settable until initialization ends
         self._free: set[int] = set()  # unbounded inputs: settable any time, nothing to check
+        self.tunable_parameters: list[str] = []  # what may change between two doSteps
         self._stepping = False  # initialization has ended
         module = sys.modules.get(type(self).__module__)
         if module is not None:
@@ -201,7 +202,9 @@ class AwesSlave(Fmi2Slave):
         self.register_variable(var)
         if causality != "output":
             self._names[var.value_reference] = name
-        if causality == "parameter" and not tunable:
+        if causality == "parameter" and tunable:
+            self.tunable_parameters.append(name)
+        elif causality == "parameter":
             self._fixed.add(var.value_reference)
         elif causality == "input" and name not in self._bounds:
             self._free.add(var.value_reference)

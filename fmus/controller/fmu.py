@@ -15,9 +15,6 @@ from .detection import DetectorParams
 from .flight_controller import ControllerParams, FlightController, Measurements
 from .traction import TractionFrame
 
-# the parameters another tool or a scenario may change during a run: each sample reads them
-TUNABLE = ("force_ref", "k_winch", "k_c", "k_v", "k_r", "elevator_trim")
-
 
 class Controller(AwesSlave):
     """Discrete-time flight computer; samples its inputs every ``period`` seconds."""
@@ -150,7 +147,7 @@ class Controller(AwesSlave):
 
     def _sample(self, t: float) -> None:
         fc = self.fc
-        for name in TUNABLE:  # as set now (fmi2SetReal between steps)
+        for name in self.tunable_parameters:  # as set now (fmi2SetReal between steps)
             setattr(fc.p, name, getattr(self, name))
         cmd = fc.update(t, self._measurements())
         self.aileron_cmd, self.elevator_cmd, self.rudder_cmd = (cmd.aileron, cmd.elevator,

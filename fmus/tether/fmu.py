@@ -154,9 +154,9 @@ class Tether(AwesSlave):
         end, vel = self._end()
         wind = np.array([self.wind_x, self.wind_y, self.wind_z])
         length = self.length0 + self.reeled_out
-        end_length = length + self.reel_speed * step_size
-        if not min(length, end_length) >= MIN_LENGTH:  # NaN too
-            self.log(f"tether length {min(length, end_length):.3g} m at t = "
+        shortest = min(length, length + self.reel_speed * step_size)  # over the step
+        if not shortest >= MIN_LENGTH:  # NaN too
+            self.log(f"tether length {shortest:.3g} m at t = "
                      f"{current_time + step_size:.3f} s: reeled in below {MIN_LENGTH:g} m, "
                      "where the lumped-mass tether has no meaning", status=Fmi2Status.error)
             return False
