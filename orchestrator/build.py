@@ -574,6 +574,10 @@ def build_all(build_dir: Path | None = None, force: bool = False) -> Built:
             build_fmus(build_dir / "fmus")
             for ssd in sorted(SSP_SOURCE.glob("*.ssd")):
                 pack_ssp(ssd, build_dir / "fmus", build_dir / "ssp")
+            current = set(build_outputs(build_dir)["ssp"])
+            for old in (build_dir / "ssp").glob("*.ssp"):  # of an .ssd since removed or renamed
+                if old not in current:
+                    old.unlink(missing_ok=True)
             with _replacing(build_dir / MANIFEST) as tmp:
                 tmp.write_text(json.dumps(inputs, indent=1, sort_keys=True) + "\n",
                                encoding="utf-8")

@@ -48,7 +48,7 @@ def _three(out: Path, name: str, title: str, ylabel: str,
            armed: float | None = None) -> None:
     """The three scenarios; with ``detected`` its line, with ``armed`` the time before it
     shaded as the detector's not armed, as in a run's residual.png."""
-    fig, ax = plt.subplots(figsize=(8, 3.4), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(9.6, 3.4), constrained_layout=True)
     if armed is not None:
         ax.axvspan(float(series[0][0][0]), armed, color=NOT_ARMED["color"],
                    label=NOT_ARMED["label"], zorder=0)
@@ -59,7 +59,7 @@ def _three(out: Path, name: str, title: str, ylabel: str,
     _events(ax, fault_time, detected)
     ax.set(xlabel="time (s)", ylabel=ylabel, title=title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    fig.legend(loc="outside right upper", fontsize=8)  # inside, it covered a trough or a peak
     _save(fig, out / name)
 
 

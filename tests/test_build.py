@@ -166,7 +166,8 @@ def test_two_builds_into_one_folder_at_once_both_succeed_with_sound_archives(tmp
 
 
 def test_an_up_to_date_folder_is_built_again_only_when_forced(tmp_path):
-    """build_all on an up-to-date folder touches nothing; with force it replaces every output."""
+    """build_all on an up-to-date folder touches nothing; with force it replaces every output
+    and removes the archive of an .ssd that is no longer in ssp/."""
     out = tmp_path / "build"
     assert build.build_all(out).reason == f"no complete build in {out}"
     outputs = [*build.build_outputs(out)["fmus"], *build.build_outputs(out)["ssp"]]
@@ -174,8 +175,11 @@ def test_an_up_to_date_folder_is_built_again_only_when_forced(tmp_path):
     again = build.build_all(out)
     assert again.reason == "" and [*again.fmus, *again.ssp] == outputs
     assert {p: p.stat().st_ino for p in outputs} == files
+    gone = out / "ssp" / "renamed_since.ssp"
+    gone.write_bytes(b"an archive of an .ssd removed from ssp/")
     assert build.build_all(out, force=True).reason == "forced"
     assert all(p.stat().st_ino != files[p] for p in outputs)
+    assert sorted((out / "ssp").iterdir()) == build.build_outputs(out)["ssp"]
     assert build.staleness(out) == ""
 
 
