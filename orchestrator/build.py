@@ -206,15 +206,29 @@ def rotor_table_key(source: Path = FMU_SOURCE) -> str:
                           ).hexdigest()[:12]
 
 
-def rotor_table_file(cache_dir: Path) -> Path:
-    """Rotor tables for the default Table 2 parameters, solved once and cached (by
-    :func:`rotor_table_key`: a change to the solver's code solves them again)."""
+_SOLVE_TABLES = """import importlib, sys
+rotor = importlib.import_module(sys.argv[1] + ".common.rotor")
+rotor.build_tables(rotor.RotorParams()).save(sys.argv[2])
+"""
+
+
+def rotor_table_file(cache_dir: Path, source: Path = FMU_SOURCE) -> Path:
+    """Rotor tables for the default Table 2 parameters, solved once by the ``fmus`` package at
+    ``source`` and cached (by :func:`rotor_table_key`: a change to the solver's code solves
+    them again). Another package than this one's solves them in a process of its own, with
+    its own rotor.py."""
+    import subprocess
+
     from fmus.common.rotor import RotorParams, build_tables
 
-    path = cache_dir / f"rotor_tables_{rotor_table_key()}.npz"
+    path = cache_dir / f"rotor_tables_{rotor_table_key(source)}.npz"
     if not path.exists():
         with _replacing(path, suffix=".tmp.npz") as tmp:  # numpy adds .npz to other names
-            build_tables(RotorParams()).save(tmp)
+            if source.resolve() == FMU_SOURCE.resolve():
+                build_tables(RotorParams()).save(tmp)
+            else:
+                subprocess.run([sys.executable, "-c", _SOLVE_TABLES, source.name, str(tmp)],
+                               cwd=source.parent, check=True)
         for old in cache_dir.glob("rotor_tables_*.npz"):  # other code's tables (19 MB each)
             if old != path and not old.name.endswith(".tmp.npz"):
                 old.unlink(missing_ok=True)
@@ -248,7 +262,8 @@ def build_fmu(spec: FmuSpec, dest: Path, cache_dir: Path | None = None,
         shutil.copytree(source / "common", pkg / "common", ignore=_ignore)
         shutil.copytree(source / spec.package, pkg / spec.package, ignore=_ignore)
         if spec.rotor_tables:
-            shutil.copy2(rotor_table_file(cache_dir), pkg / "common" / "data" / "rotor_tables.npz")
+            shutil.copy2(rotor_table_file(cache_dir, source),
+                         pkg / "common" / "data" / "rotor_tables.npz")
         tag = _digest(pkg)
         alias = f"awes_fmus_{tag}"
         entry = stage / f"{spec.name}_{tag}.py"

@@ -12,6 +12,7 @@ import uuid
 import zipfile
 
 import fmpy
+import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 
@@ -230,3 +231,21 @@ def test_a_rebuild_keeps_guid_and_version_and_changed_code_changes_them(built, i
     assert validate_fmu(str(fmus[0])) == []
     variant = fmpy.read_model_description(str(ideal_winch))
     assert variant.guid != mds[0].guid and variant.version != mds[0].version
+
+
+def test_a_variant_package_gets_the_rotor_tables_its_own_code_solves(tmp_path):
+    """build_fmu from another ``fmus`` package solves the rotor tables with that package's
+    rotor.py (here: a coarser altitude grid), not with this one's."""
+    source = _copy_sources(tmp_path)
+    rotor = source / "common" / "rotor.py"
+    text = rotor.read_text()
+    assert "    h: tuple[float, ...] = (0.0, 500.0, 1000.0)" in text
+    rotor.write_text(text.replace("    h: tuple[float, ...] = (0.0, 500.0, 1000.0)",
+                                  "    h: tuple[float, ...] = (0.0, 1000.0)"))
+    spec = next(s for s in build.FMUS if s.name == "controller")
+    fmu = build.build_fmu(spec, tmp_path / "out", tmp_path / "cache", source=source)
+    with zipfile.ZipFile(fmu) as zf:
+        data = zf.read(next(n for n in zf.namelist() if n.endswith("rotor_tables.npz")))
+    with np.load(io.BytesIO(data)) as tables:
+        assert tables["axis_h"].tolist() == [0.0, 1000.0]
+        assert tables["thrust"].shape[-1] == 2
