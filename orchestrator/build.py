@@ -236,11 +236,8 @@ def rotor_table_file(cache_dir: Path, source: Path = FMU_SOURCE) -> Path:
 
 
 def _digest(folder: Path) -> str:
-    h = hashlib.sha256()
-    for f in sorted(p for p in folder.rglob("*") if p.is_file()):
-        h.update(str(f.relative_to(folder)).encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()[:10]
+    """The tag of a staged FMU package: :func:`files_digest` of every file under it."""
+    return files_digest([p for p in folder.rglob("*") if p.is_file()], folder)[:10]
 
 
 def build_fmu(spec: FmuSpec, dest: Path, cache_dir: Path | None = None,
