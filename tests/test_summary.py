@@ -155,3 +155,24 @@ def test_the_fault_sample_itself_counts_for_detection_and_altitude():
     assert s["fault_detected_time_s"] == 40.0
     assert s["false_alarm"] is False and s["detection_delay_s"] == 0.0
     assert s["loops_completed"] == 0 and s["min_altitude_after_first_loop_m"] is None
+
+
+def test_rotor_speeds_in_rpm_and_residual_margins_of_their_windows():
+    """Rotor 3 at 10 pi rad/s (300 rpm) until the flag at 40.5 s, 20 pi rad/s (600 rpm) from
+    that sample on: 300 rpm before detection, 600 rpm over the run. The filtered residual is
+    0.3 at 2 s (before the detector is armed at 5 s), 0.2 while armed, 5 from the fault at
+    40 s on (the fault sample included): 0.3 before the fault, 0.2 armed, none unarmed."""
+    t = np.arange(6001) / 100.0
+    flag = t >= 40.5
+    residual = np.where(t >= 40.0, 5.0, np.where(np.isclose(t, 2.0), 0.3, 0.2))
+    run = _awes_run(t, **{"aircraft.rotor_3_speed": np.where(flag, 20.0, 10.0) * np.pi,
+                          "controller.fault_detected": flag.astype(float),
+                          "controller.residual_filtered": residual})
+    s = summarize(run, radius=70.0, h_min=50.0, force_ref=700.0, fault={"time_s": 40.0},
+                  armed_from=5.0)
+    assert s["max_rotor_speed_before_detection_rpm"] == pytest.approx(300.0, rel=1e-12)
+    assert s["max_rotor_speed_rpm"] == pytest.approx(600.0, rel=1e-12)
+    assert s["max_residual_filtered_before_fault"] == pytest.approx(0.3, abs=1e-12)
+    assert s["max_residual_filtered_armed"] == pytest.approx(0.2, abs=1e-12)
+    unarmed = summarize(run, radius=70.0, h_min=50.0, force_ref=700.0, fault={"time_s": 40.0})
+    assert unarmed["max_residual_filtered_armed"] is None
