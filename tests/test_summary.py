@@ -1,11 +1,15 @@
 """Distance to a reference trajectory: analytic cases for the split into radial and cross parts;
-the figures of merit of a run (summarize) on synthetic columns."""
+the figures of merit of a run (summarize) on synthetic columns; results.csv read back."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from orchestrator.observers import CsvWriter
+from orchestrator.results import load_results
 from orchestrator.summary import (
     AWES_COLUMNS,
     deviation_from_reference,
@@ -176,3 +180,21 @@ def test_rotor_speeds_in_rpm_and_residual_margins_of_their_windows():
     assert s["max_residual_filtered_armed"] == pytest.approx(0.2, abs=1e-12)
     unarmed = summarize(run, radius=70.0, h_min=50.0, force_ref=700.0, fault={"time_s": 40.0})
     assert unarmed["max_residual_filtered_armed"] is None
+
+
+@pytest.mark.parametrize("n_rows", [1, 3])
+def test_results_csv_reads_back_every_column_of_any_length(tmp_path: Path, n_rows: int) -> None:
+    """What CsvWriter streams, load_results gives back: every column by its name, the last one
+    too, with its values, also for a run that recorded a single point."""
+    columns = ["aircraft.x", "aircraft.y", "aircraft.z"]
+    writer = CsvWriter(tmp_path / "results.csv")
+    writer.start(columns, 0.0, 1.0)
+    rows = [(0.01 * k, 1.0 + k, -2.5 * k, 100.0 - k) for k in range(n_rows)]
+    for t, *values in rows:
+        writer.update(t, np.array(values))
+    writer.finish()
+    back = load_results(tmp_path / "results.csv")
+    assert back.dtype.names == ("time", *columns)
+    assert len(back) == n_rows
+    for i, name in enumerate(back.dtype.names):
+        np.testing.assert_array_equal(back[name], [r[i] for r in rows])
