@@ -582,6 +582,32 @@ def test_a_release_of_an_input_nothing_holds_is_refused(lag_system):
             run(lag_system, "gauss-seidel", 0.01, events=events)
 
 
+def test_a_not_a_number_time_or_a_fractional_integer_is_refused(discrete_system: Path,
+                                                                  tmp_path: Path) -> None:
+    """A scenario's time = nan (valid TOML) would never be due and would unsort the events
+    after it; 2.5 for the Integer probe.count would act as 2: both refused, naming the event."""
+    path = tmp_path / "s.toml"
+    path.write_text('[[event]]\ntime = nan\nvariable = "probe.gain"\nvalue = 1.0\n')
+    structure = ssp.read(discrete_system)
+    slaves = {n: Slave(n, c.path) for n, c in structure.components.items()}
+    master = Master(structure, slaves, MasterOptions(step=0.01, stop_time=0.1))
+    try:
+        with pytest.raises(scenario.ScenarioError, match=rf"^{re.escape(str(path))}: event 1: "
+                           r"time nan s: must be at or after the start of the run, 0 s$"):
+            scenario.ScenarioRunner(scenario.load(path), master, structure.units)
+        for action in ("set", "hold"):
+            with pytest.raises(scenario.ScenarioError,
+                               match=r"probe\.count: value 2\.5 is not a Integer$"):
+                scenario.ScenarioRunner([scenario.Event(0.05, "probe", "count", action, 2.5)],
+                                        master, structure.units)
+        runner = scenario.ScenarioRunner([scenario.Event(0.05, "probe", "count", "hold", 3.0)],
+                                         master, structure.units)
+        assert runner.events[0].value == 3 and isinstance(runner.events[0].value, int)
+    finally:
+        master.close()
+        structure.close()
+
+
 def test_a_connected_boolean_input_can_be_held_and_released(discrete_system):
     """hold probe.flag = true from 0.045 s, release at 0.075 s: the probe sees true in between
     whatever the counter says, and the counter's value again after."""
