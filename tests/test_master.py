@@ -522,6 +522,41 @@ def test_an_output_not_a_number_until_initialization_ends_does_not_stall_it(lag_
         structure.close()
 
 
+@pytest.mark.parametrize("gain, limit", [(0.5, 100), (2.0, 5)])
+def test_initialization_iterates_connected_values_to_their_fixed_point(lag_system: Path,
+                                                                       gain: float,
+                                                                       limit: int) -> None:
+    """Lags whose outputs follow their inputs in Initialization Mode, A.y = g A.u + 1 and
+    B.y = g B.u, coupled in a loop: with g = 0.5 the sweeps reach the fixed point
+    A.y = 1 / (1 - g^2) = 4/3, B.y = 2/3, each Gauss-Seidel sweep (B fed A's new value)
+    shrinking the error fourfold down to init_tolerance 1e-10; with g = 2 there is none to
+    reach and the run is refused after init_max_iterations."""
+    structure = ssp.read(lag_system)
+    slaves = {n: Slave(n, c.path) for n, c in structure.components.items()}
+    master = Master(structure, slaves, MasterOptions(step=0.1, stop_time=1.0,
+                                                     init_max_iterations=limit))
+    params = {n: {k: p.value for k, p in c.parameters.items()}
+              for n, c in structure.components.items()}
+    try:
+        for name, bias in (("A", 1.0), ("B", 0.0)):
+            s = slaves[name]
+            s.get_outputs = lambda s=s, bias=bias: s.out_values.__setitem__(
+                slice(None), gain * s.in_values[0] + bias)
+        if gain > 1.0:
+            with pytest.raises(SimulationError, match=r"^initialization did not converge in 5 "
+                               r"sweeps \(largest change in [AB]\.y\)$"):
+                master.initialize(params)
+            return
+        sweeps = master.initialize(params)
+        y = dict(zip(master.columns, master.values, strict=True))
+        assert y["A.y"] == pytest.approx(4.0 / 3.0, abs=1e-9)
+        assert y["B.y"] == pytest.approx(2.0 / 3.0, abs=1e-9)
+        assert 15 <= sweeps <= 20  # 1e-10 = 4^-16.6; Jacobi sweeps (2^-n) would take ~33
+    finally:
+        master.close()
+        structure.close()
+
+
 def test_declared_feedthrough_orders_the_sweep_and_a_true_loop_is_refused(lag_system):
     """ModelStructure dependencies (edited in the loaded descriptions): A.y depending on A.u puts
     A first whatever the preference; a dependency on a state is not feedthrough; both outputs
