@@ -289,8 +289,9 @@ def test_a_failed_instantiation_names_the_component_and_the_fmus_message(lag_sys
         "t = 0.300 s: step rejected: Newton iteration failed"),
 ])
 def test_a_failed_step_is_named_by_what_the_fmu_logged_during_it(lag_system, status, says):
-    """The error of a failed doStep carries the message the FMU logged during that call, not a
-    warning it logged earlier, and the returned status unless it is fmi2Error. After
+    """The error of a failed doStep carries the failing message the FMU logged during that
+    call, not a warning it logged earlier or during it nor an info after it, and the returned
+    status unless it is fmi2Error. After
     fmi2Discard the FMU is still terminated and freed (FMI 2.0, 4.2.2); after fmi2Pending the
     step is cancelled with fmi2CancelStep (only fmi2GetStatus and fmi2CancelStep may follow
     it) and the FMU freed, not terminated (stepCanceled allows fmi2FreeInstance only: 4.2.4,
@@ -309,8 +310,10 @@ def test_a_failed_step_is_named_by_what_the_fmu_logged_during_it(lag_system, sta
 
         def do_step(c, t, h, final):
             if master.k == 3:
+                a.receive(1, "step size reduced to 1e-6 s")
                 a.receive(status if status != 5 else 3,
                           "step rejected: Newton iteration failed")
+                a.receive(0, "restoring the last accepted state")
                 raise FMICallException("fmi2DoStep", status)
             return real_step(c, t, h, final)
 
