@@ -436,6 +436,45 @@ def test_each_fmu_reads_a_unit_name_with_its_own_definition(tmp_path):
     assert structure.components["b"].parameters["n"].value == pytest.approx(2.0, rel=1e-12)
 
 
+COUNTER_MD = """<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="m" guid="{m}" numberOfEventIndicators="0">
+  <CoSimulation modelIdentifier="m"/>
+  <ModelVariables>
+    <ScalarVariable name="k" valueReference="1" causality="output"><Integer/></ScalarVariable>
+    <ScalarVariable name="j" valueReference="2" causality="input"><Integer start="0"/>
+    </ScalarVariable>
+    <ScalarVariable name="gain" valueReference="3" causality="parameter" variability="fixed">
+      <Real start="1"/></ScalarVariable>
+  </ModelVariables>
+  <ModelStructure><Outputs><Unknown index="1"/></Outputs></ModelStructure>
+</fmiModelDescription>
+"""
+
+
+@pytest.mark.parametrize("factor, refused", [(1.0, False), (2.0, True)])
+def test_an_integer_connection_takes_no_transformation_and_a_real_takes_an_integer(
+        tmp_path: Path, factor: float, refused: bool) -> None:
+    """a.k -> b.j (Integer) with a LinearTransformation factor 2 would scale counts: refused,
+    naming the line; without one it connects. An ssv:Integer 3 for the Real b.gain is a Real
+    3.0 (an Integer is a valid value of a Real parameter)."""
+    (tmp_path / "m.xml").write_text(COUNTER_MD)
+    md = fmpy.read_model_description(str(tmp_path / "m.xml"), validate=False)
+    comps = {n: ssp.Component(n, "m.fmu", None, i) for i, n in enumerate("ab")}
+    comps["a"].connectors["k"] = ssp.Connector("k", "output", "Integer", None, 3)
+    comps["b"].connectors["j"] = ssp.Connector("j", "input", "Integer", None, 4)
+    comps["b"].parameters["gain"] = ssp.Parameter("gain", "Integer", 3, None, "p.ssv:2")
+    structure = ssp.SystemStructure("s", tmp_path / "s.ssd", comps,
+                                    [ssp.Connection(("a", "k"), ("b", "j"), factor, 0.0, 7)], {})
+    if refused:
+        with pytest.raises(ssp.SystemStructureError, match=r"^\S*s\.ssd:7: connection a\.k -> "
+                           r"b\.j: a linear transformation applies to Real connections only$"):
+            ssp.check(structure, {"a": md, "b": md})
+        return
+    ssp.check(structure, {"a": md, "b": md})
+    gain = structure.components["b"].parameters["gain"].value
+    assert gain == 3.0 and isinstance(gain, float)
+
+
 def test_suppressed_unit_conversion_applies_the_transformation_alone():
     """suppressUnitConversion="true": the transformation replaces the conversion (SSP 1.0)."""
     f, o = ssp.connection_factor(*_connection_between("rad", "deg", 2.0, 1.0, suppress=True))
