@@ -542,7 +542,7 @@ class Master:
         if options.algorithm not in ALGORITHMS:
             raise SimulationError(f"algorithm must be one of {ALGORITHMS}, "
                                   f"got '{options.algorithm}'")
-        if options.step <= 0.0:
+        if not options.step > 0.0:  # NaN too
             raise SimulationError(f"step must be positive, got {options.step}")
         self.structure = structure
         self.slaves = slaves

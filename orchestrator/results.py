@@ -14,7 +14,9 @@ def load_results(path: str | Path) -> np.ndarray:
         raise FileNotFoundError(f"{path}: no results file")
     with path.open() as f:
         names = f.readline().strip().split(",")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        rows = bool(f.readline().strip())  # none: a run stopped before its first rows were written
+    data = (np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2) if rows
+            else np.empty((0, len(names))))
     out = np.empty(len(data), dtype=[(n, "f8") for n in names])
     for i, n in enumerate(names):
         out[n] = data[:, i]

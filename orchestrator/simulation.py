@@ -1102,7 +1102,9 @@ def load_reference(folder: Path, fault: dict | None, mopt: MasterOptions) -> Ref
     t0 = fault["time_s"] if fault else mopt.start_time
     window = (f"{t0:g}-{t0 + period:.2f} s (from the {'fault' if fault else 'start'}, one "
               "reference loop period)")
-    ref_end = float(results["time"][-1]) if len(results) else -math.inf
+    if not len(results):
+        raise UsageError(f"{where}: its results.csv has no rows")
+    ref_end = float(results["time"][-1])
     if ref_end < t0 + period - 1e-6:
         raise UsageError(f"{where}: its results end at {ref_end:g} s, before the end of the "
                          f"comparison window {window}")

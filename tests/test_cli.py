@@ -260,7 +260,8 @@ def test_a_replacement_that_does_not_fit_is_named(built, ideal_winch, tmp_path, 
 
 def test_a_reference_that_does_not_cover_the_window_is_refused_before_the_run(built, tmp_path):
     """--reference to a 20 s run for a fault at 35 s: exit 2 before any step, naming the
-    reference's end and the window (the fault plus its loop period)."""
+    reference's end and the window (the fault plus its loop period); a reference of the wrong
+    system or without rows is refused by what it lacks."""
     ref = tmp_path / "ref"
     assert cli("run", "--stop-time", "20", "--no-plots", "--quiet", "--fault", "none", "--out",
                str(ref)).returncode == 0
@@ -279,6 +280,10 @@ def test_a_reference_that_does_not_cover_the_window_is_refused_before_the_run(bu
     assert out.returncode == 2 and out.stderr.strip() == (
         f"awes-cosim: error: --reference {bad}: not a run of this system's aircraft "
         "(results.csv lacks aircraft.y)"), out.stderr
+    (bad / "results.csv").write_text("time,aircraft.x,aircraft.y,aircraft.z\n")  # stopped early
+    out = cli("run", "--stop-time", "50", "--out", str(tmp_path / "r"), "--reference", str(bad))
+    assert out.returncode == 2 and out.stderr.strip() == (
+        f"awes-cosim: error: --reference {bad}: its results.csv has no rows"), out.stderr
 
 
 def test_a_run_with_a_reference_plots_the_distance_to_it(built, tmp_path):

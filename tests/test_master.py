@@ -177,9 +177,9 @@ def test_events_on_outputs_and_unknown_variables_are_refused(lag_system):
         run(lag_system, "jacobi", 0.1, events=[scenario.Event(0.5, "A", "nope", "set", 1.0)])
 
 
-@pytest.mark.parametrize("step", [0.0, -0.01])
+@pytest.mark.parametrize("step", [0.0, -0.01, float("nan")])
 def test_a_master_refuses_a_step_that_is_not_positive(lag_system: Path, step: float) -> None:
-    """A zero or negative step (no communication points to count: 1 / 0 in n_steps) is a
+    """A zero, negative or NaN step (no communication points to count) is a
     one-line SimulationError when the master is made, before any FMU is instantiated."""
     structure = ssp.read(lag_system)
     slaves = {n: Slave(n, c.path) for n, c in structure.components.items()}

@@ -182,10 +182,10 @@ def test_rotor_speeds_in_rpm_and_residual_margins_of_their_windows():
     assert unarmed["max_residual_filtered_armed"] is None
 
 
-@pytest.mark.parametrize("n_rows", [1, 3])
+@pytest.mark.parametrize("n_rows", [0, 1, 3])
 def test_results_csv_reads_back_every_column_of_any_length(tmp_path: Path, n_rows: int) -> None:
     """What CsvWriter streams, load_results gives back: every column by its name, the last one
-    too, with its values, also for a run that recorded a single point."""
+    too, with its values, also for a run that recorded a single point or none."""
     columns = ["aircraft.x", "aircraft.y", "aircraft.z"]
     writer = CsvWriter(tmp_path / "results.csv")
     writer.start(columns, 0.0, 1.0)
