@@ -172,6 +172,8 @@ def test_bad_input_gets_one_clear_line_and_exit_code_2(built, tmp_path, args, me
 
 @pytest.mark.parametrize("args, message", [
     (["run", "--step", "0"], "argument --step: must be above 0, got 0"),
+    (["run", "--fault-value", "-1e-3"], "argument --fault-value: expected one argument (a value "
+     "starting with '-' is given as --fault-value=VALUE)"),  # argparse takes -1e-3 for an option
     (["campaign", "--runs", "0"], "argument --runs: must be above 0, got 0"),
     (["paper", "--workers", "0"], "argument --workers: must be above 0, got 0"),
     (["campaign", "--runs", "1", "--fault-after", "80"],
