@@ -588,6 +588,39 @@ def test_the_paper_fault_points_on_a_known_loop():
         ("bottom", 9.0), ("ascending", 9.5), ("top", 10.0), ("descending", 10.5))}, abs=1e-9)
 
 
+def _stepping_back_columns() -> dict[str, np.ndarray]:
+    """_looping_columns whose phase steps back for one sample just past the top at 12 pi s
+    (37.70 s): it passes 0 deg, falls 0.003 rad short of it, then goes on (a gust, say)."""
+    ref = _looping_columns()
+    phase = ref["time"].copy()
+    i = int(np.searchsorted(ref["time"], 12.0 * math.pi))  # the first sample past the top
+    phase[i + 1] = 12.0 * math.pi - 0.003
+    ref["controller.pos_L"], ref["controller.pos_M"] = np.cos(phase), np.sin(phase)
+    return ref
+
+
+def test_a_step_back_at_the_top_is_no_crossing_of_the_bottom():
+    """phase_time on a loop whose phase steps back at the top: there the phase relative to the
+    bottom jumps from -180 to +180 deg, which is no crossing; the bottom after 35 s is the one
+    at 13 pi s (40.84 s), not the top at 37.70 s."""
+    from orchestrator.campaign import phase_time
+
+    assert phase_time(_stepping_back_columns(), 180.0, 35.0) == pytest.approx(
+        _first_sample_after(13.0 * math.pi), abs=1e-9)
+
+
+def test_the_paper_bottom_is_not_taken_at_a_step_back_at_the_top():
+    """fault_points near 37 s on a loop whose phase steps back at the top (12 pi s, 37.70 s,
+    the point opposite the bottom): the bottom is the crossing at 11 pi s (34.56 s), and the
+    other points follow it as on a smooth loop."""
+    from orchestrator.paper import fault_points
+
+    expected = {name: _first_sample_after(k * math.pi) for name, k in (
+        ("bottom", 11.0), ("ascending", 11.5), ("top", 12.0), ("descending", 12.5))}
+    assert fault_points(_stepping_back_columns(), near=37.0) == pytest.approx(expected,
+                                                                              abs=1e-9)
+
+
 def test_local_workers_leave_ctrl_c_to_the_study():
     """A Ctrl-C reaches the whole process group: the LocalCluster's workers ignore SIGINT (the
     study stops them), and this process's own handler is put back."""
