@@ -621,6 +621,19 @@ def test_the_paper_bottom_is_not_taken_at_a_step_back_at_the_top():
                                                                               abs=1e-9)
 
 
+def test_a_rows_draw_comes_from_the_generator_of_the_campaign_seed_and_the_row():
+    """draw(seed, i) takes mean wind, wind seed, phase and angle, in this order, from numpy's
+    generator seeded by [seed, i], so a row is known from the two numbers alone; rows of
+    neighbouring campaign seeds are not the same rows shifted: (7, 1) is not (8, 0)."""
+    rng = np.random.default_rng([7, 1])
+    wind, seed = rng.uniform(8.0, 14.0), rng.integers(1, 2**31 - 1)
+    phase, angle = rng.uniform(0.0, 360.0), rng.uniform(-5.0, 5.0)
+    assert draw(7, 1, 8.0, 14.0, 5.0) == pytest.approx(
+        {"wind_mps": wind, "seed": seed, "fault_phase_deg": phase, "fault_value_deg": angle},
+        abs=0.01)
+    assert draw(7, 1, 8.0, 14.0) != draw(8, 0, 8.0, 14.0)
+
+
 def test_local_workers_leave_ctrl_c_to_the_study():
     """A Ctrl-C reaches the whole process group: the LocalCluster's workers ignore SIGINT (the
     study stops them), and this process's own handler is put back."""
