@@ -634,6 +634,33 @@ def test_a_rows_draw_comes_from_the_generator_of_the_campaign_seed_and_the_row()
     assert draw(7, 1, 8.0, 14.0) != draw(8, 0, 8.0, 14.0)
 
 
+def test_the_false_alarm_of_a_row_is_its_no_fault_runs(monkeypatch):
+    """A row's false_alarm is whether the detector flagged its no-fault run, whatever the fault
+    run did: a fault run flagged before its fault (a false alarm of its own, no detection)
+    leaves it False, and a flagged no-fault run makes it True though the fault run detected."""
+    from orchestrator import campaign
+
+    ref = _looping_columns()
+
+    def stub(ref_alarm: bool, fault_alarm: bool):
+        def run_one(archive, options, columns, branches=None):
+            if options["fault"] == "none":
+                return {"summary": {"status": "completed", "error": None, "loop_period_s": 6.3,
+                                    "false_alarm": ref_alarm, "aftc_enabled": True},
+                        "columns": ref, "branches": []}
+            return {"summary": {"status": "completed", "error": None,
+                                "false_alarm": fault_alarm,
+                                "detection_delay_s": None if fault_alarm else 0.5,
+                                "min_altitude_after_fault_m": 50.0}, "columns": ref}
+        return run_one
+
+    for ref_alarm, fault_alarm in ((False, True), (True, False)):
+        monkeypatch.setattr(campaign, "run_one", stub(ref_alarm, fault_alarm))
+        row = campaign.pair_task(b"", 0, draw(1, 0, 8.0, 14.0), 45.0, 35.0, True)
+        assert row["status"] == "completed" and row["detected"] is not fault_alarm
+        assert row["false_alarm"] is ref_alarm
+
+
 def test_local_workers_leave_ctrl_c_to_the_study():
     """A Ctrl-C reaches the whole process group: the LocalCluster's workers ignore SIGINT (the
     study stops them), and this process's own handler is put back."""
