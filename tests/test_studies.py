@@ -662,17 +662,19 @@ def test_the_false_alarm_of_a_row_is_its_no_fault_runs(monkeypatch):
 
 
 def test_local_workers_leave_ctrl_c_to_the_study():
-    """A Ctrl-C reaches the whole process group: the LocalCluster's workers ignore SIGINT (the
-    study stops them), and this process's own handler is put back."""
+    """A Ctrl-C reaches the whole process group: the LocalCluster's workers (as many as asked
+    for, one thread each) ignore SIGINT (the study stops them), and this process's own handler
+    is put back."""
     import signal
 
     from orchestrator.parallel import dask_client
 
     before = signal.getsignal(signal.SIGINT)
-    with dask_client(workers=1) as client:
+    with dask_client(workers=2) as client:
         assert signal.getsignal(signal.SIGINT) is before
+        assert sorted(client.nthreads().values()) == [1, 1]
         ignored = client.run(lambda: signal.getsignal(signal.SIGINT) == signal.SIG_IGN)
-    assert list(ignored.values()) == [True]
+    assert list(ignored.values()) == [True, True]
 
 
 def test_a_worker_sends_no_columns_for_a_branch_that_never_stepped(built):
