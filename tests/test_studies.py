@@ -677,6 +677,21 @@ def test_local_workers_leave_ctrl_c_to_the_study():
     assert list(ignored.values()) == [True, True]
 
 
+def test_a_run_that_raises_on_a_worker_is_a_failed_run(monkeypatch):
+    """run_one: simulate() raising (an option the worker cannot use, say) gives a run with
+    status 'failed', its message on one line and no columns, not a completed run."""
+    from orchestrator import parallel, simulation
+
+    def simulate(options, branches=None):
+        raise ValueError("controller.k_c=x:\n  not a number")
+
+    monkeypatch.setattr(simulation, "simulate", simulate)
+    monkeypatch.setattr(parallel, "materialize", lambda archive: "system.ssp")
+    assert parallel.run_one(b"an archive", {"fault": "none"}) == {
+        "summary": {"status": "failed", "error": "controller.k_c=x: not a number"},
+        "columns": {}, "branches": []}
+
+
 def test_a_worker_sends_no_columns_for_a_branch_that_never_stepped(built):
     """run_one: a branch that failed before its first step comes back with its message and no
     columns (so a study's `not cols` test sees it), beside its fault-free run's."""
