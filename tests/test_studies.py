@@ -692,6 +692,19 @@ def test_a_run_that_raises_on_a_worker_is_a_failed_run(monkeypatch):
         "columns": {}, "branches": []}
 
 
+def test_archives_that_differ_only_at_their_end_are_two_systems_on_a_worker(tmp_path):
+    """Two systems whose archives share their first kilobytes (another FMU last in the zip,
+    say) are two files on a worker, each with its own bytes, under two keys: a worker never
+    runs one study's system for another's."""
+    from orchestrator.parallel import archive_key, materialize
+
+    first, second = (b"PK\x03\x04" + bytes(8192) + end for end in (b"winch A", b"winch B"))
+    assert archive_key(first) != archive_key(second)
+    paths = [materialize(a, str(tmp_path)) for a in (first, second)]
+    assert paths[0] != paths[1]
+    assert [Path(p).read_bytes() for p in paths] == [first, second]
+
+
 def test_a_worker_sends_no_columns_for_a_branch_that_never_stepped(built):
     """run_one: a branch that failed before its first step comes back with its message and no
     columns (so a study's `not cols` test sees it), beside its fault-free run's."""
