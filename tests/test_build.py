@@ -45,6 +45,14 @@ def test_the_rotor_table_cache_follows_the_code_that_solves_the_tables(tmp_path,
     assert build.rotor_table_key(source) not in (key, after_atmosphere)
 
 
+def test_the_rotor_table_cache_follows_numpy(monkeypatch):
+    """The rotor tables are solved by numpy: another numpy version gets a cache key, hence
+    tables, of its own."""
+    key = build.rotor_table_key()
+    monkeypatch.setattr(np, "__version__", "1.0.0")
+    assert build.rotor_table_key() != key
+
+
 def test_tables_solved_for_new_code_replace_the_older_ones(tmp_path, monkeypatch):
     """The cache holds the default parameters' tables of the current solver code only: tables
     solved for a new key remove those of other keys (19 MB each, one per solver edit), and a
