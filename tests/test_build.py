@@ -241,6 +241,25 @@ def test_a_rebuild_keeps_guid_and_version_and_changed_code_changes_them(built, i
     assert variant.guid != mds[0].guid and variant.version != mds[0].version
 
 
+def test_the_guid_follows_the_builder_and_pythonfmu(tmp_path, monkeypatch):
+    """The same bundled sources (the same entry module and version) built by other builder
+    code (which writes the entry module and the FMU around it) or packed by another pythonfmu
+    give another guid."""
+    import pythonfmu
+
+    version, guid = build._identity("winch_0123456789", "0123456789")
+    edited = tmp_path / "build.py"
+    shutil.copyfile(build.__file__, edited)
+    _append(edited)
+    with monkeypatch.context() as m:
+        m.setattr(build, "__file__", str(edited))
+        assert build._identity("winch_0123456789", "0123456789")[0] == version
+        assert build._identity("winch_0123456789", "0123456789")[1] != guid
+    assert build._identity("winch_0123456789", "0123456789") == (version, guid)
+    monkeypatch.setattr(pythonfmu, "__version__", "0.6.2")
+    assert build._identity("winch_0123456789", "0123456789")[1] != guid
+
+
 def test_a_variant_package_gets_the_rotor_tables_its_own_code_solves(tmp_path):
     """build_fmu from another ``fmus`` package solves the rotor tables with that package's
     rotor.py (here: a coarser altitude grid), not with this one's."""
