@@ -260,6 +260,32 @@ def test_the_guid_follows_the_builder_and_pythonfmu(tmp_path, monkeypatch):
     assert build._identity("winch_0123456789", "0123456789")[1] != guid
 
 
+def test_a_build_cut_off_leaves_its_folder_stale(tmp_path, monkeypatch):
+    """A build that fails half-way (the disk full after the first FMU built from edited
+    sources) leaves no manifest: its folder stays stale, also once the edit is undone and the
+    sources are those its earlier build recorded again."""
+    out = tmp_path / "build"
+    for paths in build.build_outputs(out).values():
+        for p in paths:
+            p.parent.mkdir(parents=True, exist_ok=True)
+            p.touch()
+    recorded = build.manifest()
+    (out / build.MANIFEST).write_text(json.dumps(recorded))
+    assert build.staleness(out) == ""
+    edited = {**recorded, "files": {**recorded["files"], "fmus/winch/model.py": "0" * 64}}
+
+    def cut_off(dest):
+        (dest / "winch.fmu").write_bytes(b"built from the edited winch")
+        raise OSError(28, "No space left on device")
+
+    with monkeypatch.context() as m:
+        m.setattr(build, "manifest", lambda root=build.REPO: edited)
+        m.setattr(build, "build_fmus", cut_off)
+        with pytest.raises(OSError, match="No space left"):
+            build.build_all(out)
+    assert build.staleness(out) == f"no complete build in {out}"
+
+
 def test_a_variant_package_gets_the_rotor_tables_its_own_code_solves(tmp_path):
     """build_fmu from another ``fmus`` package solves the rotor tables with that package's
     rotor.py (here: a coarser altitude grid), not with this one's."""
