@@ -198,3 +198,16 @@ def test_results_csv_reads_back_every_column_of_any_length(tmp_path: Path, n_row
     assert len(back) == n_rows
     for i, name in enumerate(back.dtype.names):
         np.testing.assert_array_equal(back[name], [r[i] for r in rows])
+
+
+def test_results_csv_holds_each_block_as_soon_as_it_is_written(tmp_path: Path) -> None:
+    """CsvWriter streams: a full block is on disk while the run goes on (a run killed then, or
+    an FMU that aborts the process, leaves those rows), the rest when it finishes."""
+    path = tmp_path / "results.csv"
+    writer = CsvWriter(path, block=2)
+    writer.start(["a"], 0.0, 1.0)
+    for k in range(3):
+        writer.update(0.1 * k, np.array([k]))
+    assert path.read_text().splitlines() == ["time,a", "0,0", "0.1,1"]
+    writer.finish()
+    assert path.read_text().splitlines() == ["time,a", "0,0", "0.1,1", "0.2,2"]
