@@ -533,6 +533,48 @@ def test_a_fault_run_whose_flag_rose_before_the_fault_is_not_detected(monkeypatc
     assert row["detected"] is True and row["detection_delay_s"] == 0.5
 
 
+def _drifting_from(ref: dict[str, np.ndarray], t0: float) -> dict[str, np.ndarray]:
+    """A fault run's columns: the reference's, the aircraft drifting off along x at 1 m/s
+    from ``t0``, so that its distance over a window from ``t0`` is known."""
+    return {**ref, "aircraft.x": np.maximum(ref["time"] - t0, 0.0)}
+
+
+def test_a_rows_distances_cover_the_loop_after_the_fault(monkeypatch):
+    """A row's distances are over one loop period from the fault: for a fault run drifting off
+    at 1 m/s from its fault, the average is half the period and the maximum the period."""
+    from orchestrator import campaign
+
+    ref = _looping_columns()
+
+    def run_one(archive, options, columns, branches=None):
+        if options["fault"] == "none":
+            return {"summary": {"status": "completed", "error": None, "loop_period_s": 6.3,
+                                "false_alarm": False, "aftc_enabled": True},
+                    "columns": ref, "branches": []}
+        return {"summary": {"status": "completed", "error": None, "false_alarm": False,
+                            "detection_delay_s": 0.5, "min_altitude_after_fault_m": 50.0},
+                "columns": _drifting_from(ref, options["fault_time"])}
+
+    monkeypatch.setattr(campaign, "run_one", run_one)
+    row = campaign.pair_task(b"", 0, draw(1, 0, 8.0, 14.0), 45.0, 20.0, False)
+    assert row["status"] == "completed" and 20.0 < row["fault_time_s"] < 27.0
+    assert row["avg_distance_m"] == pytest.approx(3.15, abs=1e-6)
+    assert row["max_distance_m"] == pytest.approx(6.3, abs=1e-6)
+
+
+def test_a_paper_rows_distances_cover_the_loop_after_the_fault():
+    """The paper's table row: distances over one loop period from the fault, as a fault run
+    drifting off at 1 m/s from its fault at 20 s gives them (half the period, the period)."""
+    from orchestrator.paper import _row
+
+    ref = _looping_columns()
+    run = {"summary": {"status": "completed", "detection_delay_s": 0.4, "false_alarm": False,
+                       "min_altitude_after_fault_m": 50.0}, "columns": _drifting_from(ref, 20.0)}
+    row = _row("bottom", "I", True, 20.0, run, ref, 6.3)
+    assert row["avg_distance_m"] == pytest.approx(3.15, abs=1e-6)
+    assert row["max_distance_m"] == pytest.approx(6.3, abs=1e-6)
+
+
 def _first_sample_after(crossing: float) -> float:
     """The first sample of _looping_columns (every 0.01 s) at or after a time."""
     return math.ceil(crossing * 100.0 - 1e-9) / 100.0
