@@ -301,6 +301,78 @@ def test_a_failed_task_is_a_row_and_is_recomputed_on_resume(tmp_path):
         assert [r["run"] for r in csv.DictReader(f)] == ["0", "2"]
 
 
+class _Finished:
+    """What a campaign reads of a Dask future, its task run at once."""
+
+    def __init__(self, fn, *args) -> None:
+        self.value, self.error, self.status = None, None, "finished"
+        try:
+            self.value = fn(*args)
+        except Exception as err:
+            self.error, self.status = err, "error"
+
+    def result(self) -> dict:
+        if self.error is not None:
+            raise self.error
+        return self.value
+
+    def exception(self) -> Exception | None:
+        return self.error
+
+
+class _Client:
+    def submit(self, fn, *args, pure: bool = True) -> _Finished:
+        return _Finished(fn, *args)
+
+
+def test_a_resumed_campaign_computes_the_missing_rows_as_an_uninterrupted_one(
+        tmp_path, monkeypatch):
+    """Two rows with the first one's task lost, then resumed to four: the resume computes rows
+    0, 2 and 3 only (not row 1, which it has), each from its own draw, and its table holds
+    the rows of a campaign of four computed at once (here on a stand-in cluster whose tasks
+    finish last first, and rows made from their draws)."""
+    import dask.distributed
+
+    from orchestrator import campaign
+
+    computed: list[int] = []
+    lost = {0}
+
+    def pair_task(archive, run, choice, stop_time, fault_after, *_):
+        if run in lost:
+            raise RuntimeError("worker lost")
+        computed.append(run)
+        return {"run": run, **choice, "status": "completed",
+                "fault_time_s": fault_after + choice["fault_phase_deg"] / 100.0,
+                "max_distance_m": 2.0 * choice["wind_mps"], "loop_period_s": 6.3}
+
+    monkeypatch.setattr(campaign, "pair_task", pair_task)
+    monkeypatch.setattr(campaign, "system_archive", lambda *_: b"system")
+    monkeypatch.setattr(campaign, "content_digest", lambda _: "digest")
+    monkeypatch.setattr(campaign, "share_system", lambda client, archive: archive)
+    monkeypatch.setattr(campaign, "dask_client", lambda *_: contextlib.nullcontext(_Client()))
+    monkeypatch.setattr(dask.distributed, "as_completed", lambda futures: list(futures)[::-1])
+
+    def table(out: Path) -> list[dict]:
+        with (out / "campaign.csv").open() as f:
+            return sorted(({k: v.replace(str(out), "OUT") for k, v in r.items()}
+                           for r in csv.DictReader(f)), key=lambda r: int(r["run"]))
+
+    kw = {"seed": 11, "progress": False, "log": lambda _: None}
+    first = run_campaign(tmp_path / "resumed", 2, **kw)
+    assert [r["status"].split(":")[0] for r in first] == ["task failed", "completed"]
+    lost.clear()
+    computed.clear()
+    run_campaign(tmp_path / "resumed", 4, **kw)
+    assert sorted(computed) == [0, 2, 3]
+    run_campaign(tmp_path / "whole", 4, **kw)
+    resumed, whole = table(tmp_path / "resumed"), table(tmp_path / "whole")
+    assert resumed == whole and [r["run"] for r in whole] == ["0", "1", "2", "3"]
+    for r in whole:
+        drawn = draw(11, int(r["run"]), 8.0, 14.0)
+        assert (float(r["wind_mps"]), int(r["seed"])) == (drawn["wind_mps"], drawn["seed"])
+
+
 def test_a_table_cut_off_mid_row_resumes_without_the_cut_row(tmp_path):
     """A full disk or a killed job can leave campaign.csv's last row cut off (no newline, some
     fields missing or the last one short) and a row with fields missing: reading the table for
