@@ -719,3 +719,18 @@ def test_sideslip_deflections_and_pitch_rate_push_and_turn_the_right_way(aero):
     aileron = np.array([qs * P.b * d["Cl_da"] * da, 0.0, qs * P.b * d["Cn_da"] * da])
     assert m - m0 == pytest.approx(aileron, rel=1e-9, abs=1e-9)
     assert s == pytest.approx(aileron, rel=1e-9, abs=1e-9)
+
+
+def test_the_hamilton_product_composes_the_rotations():
+    """R(a * b) = R(a) R(b) for general rotations (Rodrigues matrices, independent of the
+    quaternion code), and Hamilton's rules i j = k, j k = i, k i = j."""
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        axes, angles = rng.normal(size=(2, 3)), rng.uniform(-math.pi, math.pi, size=2)
+        product = quat.multiply(quat_of(axes[0], angles[0]), quat_of(axes[1], angles[1]))
+        expected = rodrigues(axes[0], angles[0]) @ rodrigues(axes[1], angles[1])
+        for k, column in enumerate(np.eye(3)):
+            assert quat.rotate(product, tuple(column)) == pytest.approx(expected[:, k],
+                                                                        abs=1e-12)
+    i, j, k = (0.0, 1.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0)
+    assert quat.multiply(i, j) == k and quat.multiply(j, k) == i and quat.multiply(k, i) == j
