@@ -734,3 +734,18 @@ def test_the_hamilton_product_composes_the_rotations():
                                                                         abs=1e-12)
     i, j, k = (0.0, 1.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0)
     assert quat.multiply(i, j) == k and quat.multiply(j, k) == i and quat.multiply(k, i) == j
+
+
+@pytest.mark.parametrize("axis, angle", [
+    ((0.3, -0.5, 0.8), 0.7),  # trace > 0
+    ((1.0, 0.2, -0.3), 2.9),  # trace < 0, R_xx largest
+    ((0.2, -1.0, 0.3), 2.9),  # R_yy largest
+    ((-0.3, 0.2, 1.0), 2.9),  # R_zz largest
+])
+def test_quaternion_of_rotation_matrix_columns_on_every_branch(axis, angle):
+    """from_matrix_columns (the initial attitude of orchestrator/initial.py) gives back the
+    quaternion of a Rodrigues matrix, up to the sign that puts q0 >= 0, on all four branches
+    of Shepperd's method."""
+    R = rodrigues(axis, angle)
+    q = quat.from_matrix_columns(tuple(R[:, 0]), tuple(R[:, 1]), tuple(R[:, 2]))
+    assert q == pytest.approx(quat_of(axis, angle), abs=1e-12)
