@@ -749,3 +749,21 @@ def test_quaternion_of_rotation_matrix_columns_on_every_branch(axis, angle):
     R = rodrigues(axis, angle)
     q = quat.from_matrix_columns(tuple(R[:, 0]), tuple(R[:, 1]), tuple(R[:, 2]))
     assert q == pytest.approx(quat_of(axis, angle), abs=1e-12)
+
+
+def test_profile_torque_in_edgewise_flow_is_the_blade_element_integral():
+    """Eq (5) in edgewise flow: Q = T (v_i - v_z) / Omega + the profile drag's torque
+    b mean_psi integral_0^R 1/2 rho c C_d0 U_T^2 r dr, U_T = Omega r + V sin(psi), by
+    quadrature (= b rho c C_d0 R^2 / 8 ((Omega R)^2 + V^2): the shaft's share of the profile
+    power)."""
+    prm = RotorParams()
+    rho, omega, vx, vy, vz = 1.1, 4500 * RPM, 35.0, -10.0, 3.0
+    thrust, v_i = solve_rotor(vx, vy, vz, omega, rho, prm)
+    r = np.linspace(0.0, prm.radius, 2001)
+    psi = np.linspace(0.0, 2.0 * math.pi, 721)[:-1]
+    rr, pp = np.meshgrid(r, psi)
+    u_t = omega * rr + math.hypot(vx, vy) * np.sin(pp)
+    profile = prm.blades * np.trapezoid(0.5 * rho * prm.chord * prm.cd0 * u_t**2 * rr, r,
+                                        axis=1).mean()
+    q = rotor_torque(thrust, v_i, vx, vy, vz, omega, rho, prm)
+    assert q == pytest.approx(thrust * (v_i - vz) / omega + profile, rel=1e-6)
