@@ -767,3 +767,20 @@ def test_profile_torque_in_edgewise_flow_is_the_blade_element_integral():
                                         axis=1).mean()
     q = rotor_torque(thrust, v_i, vx, vy, vz, omega, rho, prm)
     assert q == pytest.approx(thrust * (v_i - vz) / omega + profile, rel=1e-6)
+
+
+def test_in_steep_descent_the_solver_takes_the_normal_working_state():
+    """Axial descent at 30 m/s, 2750 rpm (vortex-ring region): momentum = blade element,
+    eqs (2)-(4), has several roots in v_i (found here by a dense scan); the solver returns
+    the largest, with the net flow down through the disk (v_i > v_z), as documented."""
+    prm = RotorParams()
+    rho, omega, vz = 1.225, 2750 * RPM, 30.0
+    v = np.linspace(-200.0, 200.0, 400001)
+    k = rho * prm.lift_slope * prm.blades * prm.chord * prm.radius / 4.0
+    tip = omega * prm.radius
+    blade = k * ((vz - v) * tip + 2.0 / 3.0 * tip**2 * (prm.theta0 + 0.75 * prm.theta1))
+    f = 2.0 * rho * prm.disk_area * np.abs(vz - v) * v - blade
+    roots = v[:-1][np.sign(f[:-1]) != np.sign(f[1:])]
+    assert len(roots) >= 2
+    _, v_i = solve_rotor(0.0, 0.0, vz, omega, rho, prm)
+    assert float(v_i) == pytest.approx(roots.max(), abs=2e-3) and v_i > vz
