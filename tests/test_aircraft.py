@@ -784,3 +784,24 @@ def test_in_steep_descent_the_solver_takes_the_normal_working_state():
     assert len(roots) >= 2
     _, v_i = solve_rotor(0.0, 0.0, vz, omega, rho, prm)
     assert float(v_i) == pytest.approx(roots.max(), abs=2e-3) and v_i > vz
+
+
+def test_the_rotors_in_plane_drag_decelerates_the_aircraft(aero, rotor_tables):
+    """With the edgewise loads on, four rotors at 4000 rpm in level flight at 40 m/s (aero and
+    gravity's x part off) change U_dot by -sum H_i / m_a, H_i of edgewise_loads at the hubs'
+    v_i (a direct solve of eqs (2)-(4)), and V_dot by nothing."""
+    from fmus.common.rotor import edgewise_loads
+
+    x = initial_state((0.0, 0.0, -100.0), (40.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    x[16:20] = [4000 * RPM] * 4
+    params = AircraftParams(aero_enabled=False)
+    dx = {}
+    for edgewise in (False, True):
+        ac = AircraftModel(params, aero, RotorSet(rotor_tables, RotorLayout(), edgewise))
+        dx[edgewise], _ = ac.evaluate(x, Inputs())
+    rho, prm = density(100.0), rotor_tables.params
+    _, v_i = solve_rotor(40.0, 0.0, 0.0, 4000 * RPM, rho, prm)
+    drag, _ = edgewise_loads(40.0, 0.0, 0.0, float(v_i), 4000 * RPM, rho, prm)
+    assert drag > 0.0
+    assert dx[True][3] - dx[False][3] == pytest.approx(-4.0 * drag / params.mass, rel=0.02)
+    assert dx[True][4] == pytest.approx(dx[False][4], abs=1e-12)
