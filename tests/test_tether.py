@@ -557,3 +557,30 @@ def test_the_rosenbrock_forcing_rate_is_the_time_derivative_of_the_node_forces()
         assert scale > 10.0  # N/s: the nodes do feel it (it cancels on a straight tether)
         # what is left out: the rest length's change of the lumped weight, ~1e-2 N/s
         assert rate_of_f == pytest.approx(numeric, abs=1e-4 * scale)
+
+
+def test_weight_and_drag_of_every_segment_reach_the_nodes_and_ends_once():
+    """Force balance of the lumped model: the net forces on the nodes plus those on the aircraft
+    and the winch add up to the tether's weight mu l_t g plus every segment's drag
+    -1/2 rho C_D d L |v_n| v_n at its mid-point velocity (tensions cancel in pairs). The end
+    moves across the wind, so the drag differs from segment to segment."""
+    p = TetherParams()
+    model = TetherModel(p)
+    length, wind = 200.0, np.array([10.0, 0.0, 0.0])
+    end, end_vel = np.array([150.0, 20.0, -135.0]), np.array([-3.0, 30.0, 4.0])
+    model.straight(end * 1.002, end_vel)
+    model.pos += np.array([0.0, 1.0, 0.0]) * np.sin(np.linspace(0.0, math.pi, p.n_nodes))[:, None]
+    nodes, fa, fw, *_ = model.segment_forces(model.pos, model.vel, end, end_vel, length, 0.0,
+                                             wind, RHO)
+    P = np.vstack([ZERO, model.pos, end])
+    V = np.vstack([ZERO, model.vel, end_vel])
+    drag = np.zeros(3)
+    for j in range(p.n_nodes + 1):
+        d = P[j + 1] - P[j]
+        e = d / np.linalg.norm(d)
+        v = 0.5 * (V[j] + V[j + 1]) - wind
+        v_n = v - (v @ e) * e
+        drag -= 0.5 * RHO * p.drag_coefficient * p.diameter * np.linalg.norm(d) * \
+            np.linalg.norm(v_n) * v_n
+    weight = np.array([0.0, 0.0, p.mass_per_length * length * p.g])
+    assert nodes.sum(axis=0) + fa + fw == pytest.approx(weight + drag, rel=1e-9, abs=1e-9)
