@@ -584,3 +584,15 @@ def test_weight_and_drag_of_every_segment_reach_the_nodes_and_ends_once():
             np.linalg.norm(v_n) * v_n
     weight = np.array([0.0, 0.0, p.mass_per_length * length * p.g])
     assert nodes.sum(axis=0) + fa + fw == pytest.approx(weight + drag, rel=1e-9, abs=1e-9)
+
+
+def test_potential_energy_of_a_vertical_tether_is_its_weight_at_half_height():
+    """energy() of an unstretched vertical tether at rest is mu l_t g H / 2 (centre of mass at
+    half height), the half segment lumped into the aircraft end included."""
+    p = TetherParams()
+    model = TetherModel(p)
+    length = 120.0
+    end = np.array([0.0, 0.0, -length])
+    model.straight(end, ZERO)
+    assert model.energy(end, length) == pytest.approx(
+        p.mass_per_length * length * p.g * length / 2.0, rel=1e-9)
