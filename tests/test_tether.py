@@ -596,3 +596,20 @@ def test_potential_energy_of_a_vertical_tether_is_its_weight_at_half_height():
     model.straight(end, ZERO)
     assert model.energy(end, length) == pytest.approx(
         p.mass_per_length * length * p.g * length / 2.0, rel=1e-9)
+
+
+def test_a_barely_slack_segment_pulled_straight_fast_carries_no_force():
+    """Section 2.1: a segment transfers force only when taut. At 99.9 % of its rest length with
+    its end moving away at 5 m/s the damper alone would pull with c_t,e 5 m/s = 1650 N (more
+    than the spring's 133 N push): nothing is transmitted."""
+    p = TetherParams(g=0.0, drag_enabled=False)
+    model = TetherModel(p)
+    length = 120.0
+    e = np.array([0.6, 0.0, -0.8])
+    end = 0.999 * length * e
+    model.straight(end, ZERO)
+    _, fa, fw, tension, _, _ = model.segment_forces(model.pos, model.vel, end, 5.0 * e, length,
+                                                    0.0, ZERO, RHO)
+    assert np.all(tension == 0.0) and np.all(fa == 0.0) and np.all(fw == 0.0)
+    fa, fw = model.end_forces(end, 5.0 * e, length, 0.0, ZERO, RHO)
+    assert np.all(fa == 0.0) and np.all(fw == 0.0)
