@@ -120,3 +120,15 @@ def test_axes_are_independent(long_record):
         c = np.corrcoef((wind - [V, 0.0, 0.0]).T)
         # correlation of 2000 independent knot pairs: standard error 1/sqrt(2000) = 0.022
         assert np.abs(c[np.triu_indices(3, 1)]).max() < 4.0 / math.sqrt(T_LONG)
+
+
+def test_knots_are_one_gust_interval_apart():
+    """The k-th knot is the k-th draw at t = k * gust_interval whatever the interval, and the
+    wind is linear between knots (mid-interval value = mean of the two knots)."""
+    fine, coarse = WindField(V, A, 5, gust_interval=1.0), WindField(V, A, 5, gust_interval=2.5)
+    for k in range(30):
+        assert coarse.perturbation(2.5 * k) == pytest.approx(fine.perturbation(float(k)),
+                                                              abs=1e-12)
+        mid = coarse.perturbation(2.5 * k + 1.25)
+        ends = 0.5 * (coarse.perturbation(2.5 * k) + coarse.perturbation(2.5 * (k + 1)))
+        assert mid == pytest.approx(ends, abs=1e-12)
