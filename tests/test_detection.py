@@ -262,3 +262,18 @@ def test_no_flag_below_threshold():
     for k in range(1000):
         assert not det.update(k * T, C, (0.0, 0.0, 0.0), moment)
     assert det.filtered == pytest.approx(0.9 * p.threshold, rel=1e-9)
+
+
+def test_a_yaw_moment_mismatch_alone_raises_the_flag():
+    """A stuck rudder shows first in R_z: a yaw-only desired moment at rest gives the residual
+    J^-1 (0, 0, M_z) (numpy), whose norm (R_z with the small c4 M_z in R_x) is what the filter
+    sees; at twice the threshold the flag rises at sample ceil(ln 2 / (w T)) = 21."""
+    p = DetectorParams(arm_time=0.0)
+    det = FaultDetector(p)
+    expected = np.linalg.solve(J, [0.0, 0.0, 1.0])
+    moment = (0.0, 0.0, 2.0 * p.threshold / float(np.linalg.norm(expected)))
+    for k in range(20):
+        assert not det.update(k * T, C, (0.0, 0.0, 0.0), moment)
+    assert det.residual == pytest.approx(tuple(expected * moment[2]), rel=1e-12)
+    assert det.raw == pytest.approx(2.0 * p.threshold, rel=1e-12)
+    assert det.update(20 * T, C, (0.0, 0.0, 0.0), moment)
