@@ -312,3 +312,17 @@ def test_speed_limits_are_squared_rpm():
     assert math.sqrt(W_MIN) == pytest.approx(104.7197551, rel=1e-9)
     assert math.sqrt(W_MAX) == pytest.approx(523.5987756, rel=1e-9)
     assert W_MIN == pytest.approx(W_MAX / 25.0, rel=1e-12)
+
+
+def test_case1_k_u_with_collective_thrust_puts_the_largest_rotor_at_w_max():
+    """Eq (16) with F_Tz,d = 120 N, M = (84, 0, 1.2): W = 0.1 + (-0.05, 0.15, 0.05, -0.15) W_max
+    (hadamard_w), rotor 4 below W_min, none above. K_u = (1 - 0.1) / 0.15 = 6 puts rotor 2 on
+    W_max: W = 0.1 + 6 (-0.05, 0.15, 0.05, -0.15) = (-0.2, 1, 0.4, -0.8) W_max, clipped to
+    (W_min, W_max, 0.4 W_max, W_min)."""
+    _, B = equal_rotors()
+    M = np.array([84.0, 0.0, 1.2])
+    assert hadamard_w(120.0, tuple(M)) == pytest.approx(
+        W_MAX * np.array([0.05, 0.25, 0.15, -0.05]))
+    w, case = al.saturate(B, 120.0, M, W_MIN, W_MAX, "scaled")
+    assert case == 1
+    assert w == pytest.approx([W_MIN, W_MAX, 0.4 * W_MAX, W_MIN], rel=1e-9)
