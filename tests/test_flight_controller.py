@@ -137,3 +137,24 @@ def test_the_gains_and_limits_have_their_size(controller):
     qbar = 0.5 * density(-FLIGHT.position[2]) * FLIGHT.airspeed**2
     assert out.desired_moment == pytest.approx(desired_moment(
         qbar, p.S, p.b, p.c, d, 0.0, 0.0, out.rudder), rel=1e-12)
+
+
+def test_the_plants_rotors_deliver_the_yaw_moment_the_controller_allocates(controller):
+    """After detection, the commanded speeds fed to the aircraft's rotor model (eqs (1)-(5),
+    (7), (10) at the measured state) give the yaw moment the controller reports, within the
+    error of its Omega^2 model b_i, c_i = T_i,max, Q_i,max / Omega_max^2 of section 3.3 (13 %
+    here; the windmilling torque of a slow rotor is not c_i Omega^2)."""
+    from fmus.common.atmosphere import density
+    from fmus.common.rotor import RotorSet
+
+    p = controller.p
+    controller.update(0.0, FLIGHT)
+    r_ref = controller.guidance.r_ref
+    h = -FLIGHT.position[2]
+    for dr in (-0.05, 0.05, 0.2):
+        m = replace(FLIGHT, rates=(0.0, 0.0, r_ref + dr))
+        out = _recovering(FlightController(p, controller.aero, controller.tables), m)
+        v_rel = velocity_from_air_data(m.airspeed, m.alpha, m.beta)
+        _, _, moment, _ = RotorSet(controller.tables, p.layout).forces(
+            v_rel, m.rates, out.rotors, h, density(h))
+        assert moment[2] == pytest.approx(out.rotor_moment[2], rel=0.2), dr
