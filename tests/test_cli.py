@@ -797,3 +797,38 @@ def test_the_report_says_what_the_run_did(tmp_path):
     none = report({**flown, "loops_completed": 0, "loop_window_s": None}, tmp_path)
     assert "no full loop after the first before the fault" in none
     assert "tether force" not in none
+
+
+def test_a_run_that_fails_while_stepping_exits_1_with_its_results(
+        built: dict, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture) -> None:
+    """`awes-cosim run` whose FMU fails a call at 0.05 s (after the first step, so the run
+    ends as failed with a summary rather than raising): exit code 1, not 0, one error line
+    naming the call, and results.csv up to 0.05 s."""
+    from fmpy.fmi1 import FMICallException
+
+    from orchestrator import master
+    from orchestrator.cli import main
+
+    real_set = master.Slave.set_value
+
+    def set_value(self: master.Slave, name: str, value: object) -> None:
+        if self.initialized and name == "rudder_stuck_angle":
+            self.receive(3, "rudder_stuck_angle cannot change now")
+            raise FMICallException("fmi2SetReal", 3)
+        real_set(self, name, value)
+
+    monkeypatch.setattr(master.Slave, "set_value", set_value)
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('[[event]]\ntime = 0.05\nvariable = "aircraft.rudder_stuck_angle"\n'
+                        'value = 3.0\nunit = "deg"\n')
+    out = tmp_path / "r"
+    code = main(["run", "--stop-time", "0.1", "--fault", "none", "--scenario", str(scenario),
+                 "--no-plots", "--quiet", "--out", str(out)])
+    assert code == 1
+    assert capsys.readouterr().err.strip() == (
+        "awes-cosim: error: aircraft: setting rudder_stuck_angle failed at t = 0.050 s: "
+        "rudder_stuck_angle cannot change now")
+    assert json.loads((out / "summary.json").read_text())["status"] == "failed"
+    with (out / "results.csv").open() as f:
+        assert float(list(csv.DictReader(f))[-1]["time"]) == pytest.approx(0.05)
