@@ -832,3 +832,21 @@ def test_a_run_that_fails_while_stepping_exits_1_with_its_results(
     assert json.loads((out / "summary.json").read_text())["status"] == "failed"
     with (out / "results.csv").open() as f:
         assert float(list(csv.DictReader(f))[-1]["time"]) == pytest.approx(0.05)
+
+
+def test_no_aftc_keeps_the_rotors_still_after_a_detection(built: dict, tmp_path: Path) -> None:
+    """`run --no-aftc`: a detector armed at 0.5 s with a threshold far below the residual's
+    noise flags at once; the recovery spins the rotors up, and --no-aftc keeps them at 0 rpm
+    (the summary says AFTC off)."""
+    spin = {}
+    for name, flag in (("on", []), ("off", ["--no-aftc"])):
+        out = cli("run", "--stop-time", "1", "--fault", "none", "--set", "controller.arm_time=0.5",
+                  "--set", "controller.residual_threshold=0.001", "--no-plots", "--quiet",
+                  "--out", str(tmp_path / name), *flag)
+        assert out.returncode == 0, out.stderr
+        with (tmp_path / name / "results.csv").open() as f:
+            spin[name] = max(abs(float(r["aircraft.rotor_1_speed"])) for r in csv.DictReader(f))
+        summary = json.loads((tmp_path / name / "summary.json").read_text())
+        assert summary["fault_detected_time_s"] == pytest.approx(0.5, abs=0.05)
+        assert summary["aftc_enabled"] is (name == "on")
+    assert spin["on"] > 10.0 and spin["off"] == 0.0
