@@ -850,3 +850,20 @@ def test_no_aftc_keeps_the_rotors_still_after_a_detection(built: dict, tmp_path:
         assert summary["fault_detected_time_s"] == pytest.approx(0.5, abs=0.05)
         assert summary["aftc_enabled"] is (name == "on")
     assert spin["on"] > 10.0 and spin["off"] == 0.0
+
+
+def test_a_run_without_out_never_takes_an_earlier_runs_folder(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Runs started within the same second (a script's loop) get runs/run-<date>-<time>,
+    then -2, -3: never a folder an earlier run wrote."""
+    import time as time_module
+
+    from orchestrator.simulation import _default_out
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(time_module, "strftime", lambda fmt: "run-20260101-120000")
+    assert _default_out() == Path("runs/run-20260101-120000")
+    (tmp_path / "runs" / "run-20260101-120000").mkdir(parents=True)
+    (tmp_path / "runs" / "run-20260101-120000-2").mkdir()
+    assert _default_out() == Path("runs/run-20260101-120000-3")
+
