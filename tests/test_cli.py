@@ -867,3 +867,22 @@ def test_a_run_without_out_never_takes_an_earlier_runs_folder(
     (tmp_path / "runs" / "run-20260101-120000-2").mkdir()
     assert _default_out() == Path("runs/run-20260101-120000-3")
 
+
+class _FullDisk(Observer):
+    def update(self, t: float, values: np.ndarray) -> None:
+        if t >= 0.5:
+            raise OSError(28, "No space left on device")
+
+
+def test_an_observer_error_mid_run_keeps_the_results_written(built: dict, tmp_path: Path) -> None:
+    """An observer that fails at 0.5 s (a full disk): simulate raises it, and the folder keeps
+    results.csv up to then beside a failed summary.json naming the error."""
+    out = tmp_path / "r"
+    with pytest.raises(OSError, match="No space left"):
+        simulate(stop_time=2.0, fault="none", out_dir=str(out), plots=False, progress=False,
+                 observers=[_FullDisk()])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "failed" and "No space left on device" in summary["error"]
+    with (out / "results.csv").open() as f:
+        assert float(list(csv.DictReader(f))[-1]["time"]) == pytest.approx(0.5)
+
