@@ -886,3 +886,18 @@ def test_an_observer_error_mid_run_keeps_the_results_written(built: dict, tmp_pa
     with (out / "results.csv").open() as f:
         assert float(list(csv.DictReader(f))[-1]["time"]) == pytest.approx(0.5)
 
+
+def test_a_run_refused_after_loading_its_fmus_frees_them(
+        built: dict, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A --set value out of range is found once the FMUs are loaded, before the Master is
+    made: every component's FMU is still closed."""
+    from orchestrator import master
+    from orchestrator.simulation import UsageError
+
+    real_close, closed = master.Slave.close, []
+    monkeypatch.setattr(master.Slave, "close",
+                        lambda self: (closed.append(self.name), real_close(self))[1])
+    with pytest.raises(UsageError, match="0 is below the minimum of n_nodes"):
+        simulate(overrides=["tether.n_nodes=0"], stop_time=0.1, keep_files=False,
+                 progress=False)
+    assert sorted(closed) == ["aircraft", "controller", "tether", "winch", "wind"]
