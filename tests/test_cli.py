@@ -516,7 +516,7 @@ def test_a_failing_fmu_is_reported_in_one_line_and_summary(built, tmp_path):
 
 def test_a_short_run_writes_results_and_summary(built, tmp_path):
     """results.csv has time and component.variable columns (aircraft.x/y/z in frame A),
-    summary.json the figures, and the report names the folder."""
+    summary.json the figures, the report names the folder, and --no-plots makes no plot."""
     out = cli("run", "--stop-time", "2", "--fault", "none", "--no-plots", "--out",
               str(tmp_path / "r"))
     assert out.returncode == 0, out.stderr
@@ -535,6 +535,8 @@ def test_a_short_run_writes_results_and_summary(built, tmp_path):
                 "mean_mechanical_power_W", "max_rotor_speed_before_detection_rpm"):
         assert key in s
     assert s["status"] == "completed" and s["fault"] is None
+    assert list((tmp_path / "r").glob("*.png")) == []
+    assert "(results.csv, summary.json)" in out.stdout
 
 
 def test_inspect_lists_components_connections_parameters_and_variables(built):
