@@ -903,3 +903,18 @@ def test_a_run_refused_after_loading_its_fmus_frees_them(
         simulate(overrides=["tether.n_nodes=0"], stop_time=0.1, keep_files=False,
                  progress=False)
     assert sorted(closed) == ["aircraft", "controller", "tether", "winch", "wind"]
+
+
+def test_a_run_ending_at_the_default_fault_time_is_fault_free(built: dict) -> None:
+    """--stop-time 35: no step starts at the default fault time, so the run has no fault and
+    is not refused as ending before it, as it is with --fault-time 35 given (checked from the
+    model descriptions, no FMU run)."""
+    from orchestrator import ssp
+    from orchestrator.build import BUILD_DIR
+    from orchestrator.simulation import RunOptions, UsageError, check_options
+
+    with ssp.read(built["ssp:SystemStructure"], [BUILD_DIR / "fmus"]) as structure:
+        check_options(structure, [RunOptions(stop_time=35.0)])
+        with pytest.raises(UsageError, match=r"^--fault-time 35: the run ends at 35 s, before "
+                                             r"the fault at 35 s"):
+            check_options(structure, [RunOptions(stop_time=35.0, fault_time=35.0)])
