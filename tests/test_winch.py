@@ -91,3 +91,20 @@ def test_piecewise_constant_reference_is_exact_on_aligned_steps():
     # after the reversal the speed heads to -1 m/s: v(0.96) = -1 + (v(0.32) + 1) e^{-0.64/tau}
     v_switch = 2.0 * (1.0 - math.exp(-0.32 / TAU))
     assert fine[0] == pytest.approx(-1.0 + (v_switch + 1.0) * math.exp(-0.64 / TAU), rel=1e-12)
+
+
+@pytest.mark.parametrize("h", [0.003, 0.05])
+def test_the_fmu_steps_by_the_communication_step_it_is_given(h: float) -> None:
+    """Through the FMU class, one doStep of h (off the 10 ms default) from rest to a reference
+    step: the exact response v = v_ref (1 - e^(-h/tau)), l = v_ref (h - tau (1 - e^(-h/tau)))."""
+    from fmus.winch.fmu import Winch
+
+    fmu = Winch(instance_name="w", resources=None)
+    fmu.enter_initialization_mode()
+    fmu.exit_initialization_mode()
+    fmu.speed_ref = 2.0
+    assert fmu.do_step(0.0, h)
+    decay = math.exp(-h / TAU)
+    assert fmu.speed == pytest.approx(2.0 * (1.0 - decay), rel=1e-12)
+    assert fmu.reeled_out == pytest.approx(2.0 * (h - TAU * (1.0 - decay)), rel=1e-9)
+
