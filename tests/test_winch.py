@@ -108,3 +108,15 @@ def test_the_fmu_steps_by_the_communication_step_it_is_given(h: float) -> None:
     assert fmu.speed == pytest.approx(2.0 * (1.0 - decay), rel=1e-12)
     assert fmu.reeled_out == pytest.approx(2.0 * (h - TAU * (1.0 - decay)), rel=1e-9)
 
+
+
+def test_the_fmu_refreshes_its_outputs_from_a_parameter_set_in_initialization_mode() -> None:
+    """In initialization mode a get computes the outputs from the values set so far (the
+    master iterates connected values to a fixed point before the first step)."""
+    from fmus.winch.fmu import Winch
+
+    fmu = Winch(instance_name="w", resources=None)
+    vr = {v.name: v.value_reference for v in fmu.vars.values()}
+    fmu.enter_initialization_mode()
+    fmu.set_real([vr["initial_speed"]], [1.5])
+    assert fmu.get_real([vr["speed"], vr["reeled_out"]]) == [1.5, 0.0]
