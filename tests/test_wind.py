@@ -132,3 +132,23 @@ def test_knots_are_one_gust_interval_apart():
         mid = coarse.perturbation(2.5 * k + 1.25)
         ends = 0.5 * (coarse.perturbation(2.5 * k) + coarse.perturbation(2.5 * (k + 1)))
         assert mid == pytest.approx(ends, abs=1e-12)
+
+
+def test_the_fmu_outputs_the_wind_at_the_end_of_each_step() -> None:
+    """Through the FMU class, steps of 0.3 s and 0.7 s from t0 = 2 s: after each doStep the
+    outputs are the field at the step's end time (not its start, one step stale)."""
+    from fmus.wind.fmu import Wind
+
+    fmu = Wind(instance_name="w", resources=None)
+    fmu.seed = 3
+    fmu.setup_experiment(2.0)
+    fmu.enter_initialization_mode()
+    fmu.exit_initialization_mode()
+    field = WindField(12.0, 0.1, 3)
+    assert (fmu.wind_x, fmu.wind_y, fmu.wind_z) == tuple(field.at(2.0))
+    t = 2.0
+    for h in (0.3, 0.7):
+        fmu.do_step(t, h)
+        t += h
+        assert (fmu.wind_x, fmu.wind_y, fmu.wind_z) == tuple(field.at(t))
+
