@@ -555,6 +555,18 @@ def test_inspect_lists_components_connections_parameters_and_variables(built):
     assert "co-simulation: variable step yes, saves its state yes, serializes it yes" in fmu.stdout
 
 
+def test_inspect_counts_each_components_inputs_and_outputs(built):
+    """The components lines of inspect count inputs and outputs, not parameters: the winch
+    declares 1 input and 2 outputs, the wind 0 inputs and 3 outputs."""
+    from orchestrator.inspect import inspect_path
+
+    text = inspect_path(built["ssp:SystemStructure"])
+    block = text.split("components:\n", 1)[1].split("\n\n", 1)[0]
+    rows = {ln.split()[0]: ln for ln in block.splitlines()}
+    assert rows["winch"].endswith("(1 input, 2 outputs)"), rows["winch"]
+    assert rows["wind"].endswith("(0 inputs, 3 outputs)"), rows["wind"]
+
+
 class _Interrupt(Observer):
     def update(self, t, values):
         if t >= 1.0:
