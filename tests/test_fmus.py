@@ -46,6 +46,22 @@ def test_variables_carry_units_descriptions_and_initial_unknowns(built, name):
     assert outputs and {u.variable.name for u in md.initialUnknowns} == outputs
 
 
+@pytest.mark.parametrize("name", NAMES)
+def test_outputs_declare_no_direct_feedthrough(built, name: str) -> None:
+    """Outputs change only in doStep: each ModelStructure/Outputs/Unknown says so with
+    dependencies="" (FMI 2.0, 2.2.8: no attribute means it depends on every input), while the
+    InitialUnknowns leave it out (in initialization mode they follow every known)."""
+    import zipfile
+    from xml.etree import ElementTree
+
+    with zipfile.ZipFile(built[f"fmu:{name}"]) as zf:
+        root = ElementTree.fromstring(zf.read("modelDescription.xml"))
+    outputs = root.findall("ModelStructure/Outputs/Unknown")
+    assert outputs and all(u.get("dependencies") == "" for u in outputs)
+    assert all("dependencies" not in u.attrib
+               for u in root.findall("ModelStructure/InitialUnknowns/Unknown"))
+
+
 def test_parameter_ranges_are_in_the_model_description(built):
     """Bounded parameters carry min/max (inclusive, FMI 2.0 2.2.7); every start value is inside."""
     bounded = {}
