@@ -90,6 +90,8 @@ def test_what_fmi_cannot_say_of_a_range_is_in_the_vendor_annotations(built):
     assert ssp.above_zero(v["period"]) and not ssp.above_zero(v["omega_min"])  # min 0 allowed
     assert ssp.choices(v["saturation_mode"]) == ("scaled", "offset")
     assert (_range(v["period"]), _range(v["omega_min"])) == ("> 0", ">= 0")
+    wind = {x.name: x for x in read_description(built["fmu:wind"]).modelVariables}
+    assert _range(wind["turbulence"]) == "[0, 1]"  # both bounds inclusive
     assert ssp.out_of_range(v["period"], 0.0) == "0 s: period must be above 0"
     assert ssp.out_of_range(v["period"], 1e-3) == ""
     assert ssp.out_of_range(v["saturation_mode"], "bogus") == "'bogus' is not one of scaled, offset"
