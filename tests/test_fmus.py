@@ -191,6 +191,32 @@ def test_aircraft_fmu_falls_at_g_without_aerodynamics(built):
     assert np.allclose(res["z"] - res["z"][0], 0.5 * 9.80665 * t**2, atol=1e-9)
 
 
+def test_aircraft_fmu_wires_rates_step_and_stuck_rudder(built) -> None:
+    """Through the FMU interface, aerodynamics and rotors off: the body-rate outputs are the
+    initial p, q, r set (each on its own axis); one doStep of 0.05 s falls as free fall over
+    0.05 s (vz = g h, dz = g h^2 / 2); a stuck rudder holds its angle against its command."""
+    s = Slave("wired_aircraft", built["fmu:aircraft"])
+    s.instantiate()
+    try:
+        for name, value in (("aero_enabled", False), ("rotors_enabled", False),
+                            ("initial_u", 0.0), ("initial_w", 0.0), ("initial_p", 0.01),
+                            ("initial_q", 0.02), ("initial_r", 0.03), ("rudder_cmd", -0.2),
+                            ("rudder_stuck", True), ("rudder_stuck_angle", 0.1)):
+            s.set_value(name, value)
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
+        s.fmu.exitInitializationMode()
+        assert [s.get_value(v) for v in "pqr"] == [0.01, 0.02, 0.03]
+        z0 = s.get_value("z")
+        s.fmu.doStep(0.0, 0.05)
+        g = 9.80665
+        assert s.get_value("vz") == pytest.approx(g * 0.05, abs=1e-12)
+        assert s.get_value("z") - z0 == pytest.approx(0.5 * g * 0.05**2, abs=1e-12)
+        assert s.get_value("rudder") == 0.1
+    finally:
+        s.close()
+
+
 def test_winch_fmu_step_response(built):
     """Through the FMU interface: 63.2 % of a speed step at tau_w = 0.16 s."""
     res = fmpy.simulate_fmu(str(built["fmu:winch"]), stop_time=1.0, step_size=0.01,
