@@ -217,6 +217,33 @@ def test_aircraft_fmu_wires_rates_step_and_stuck_rudder(built) -> None:
         s.close()
 
 
+def test_controller_fmu_samples_at_its_period_and_refuses_a_longer_step(built) -> None:
+    """period = 0.02 s under 0.01 s steps with a new tether force every step: the command is
+    held between samples (it changes at 0, 0.02, 0.04 s only); a step longer than the period
+    is discarded with a message naming both."""
+    from fmpy.fmi1 import FMICallException
+
+    s = Slave("sampled_controller", built["fmu:controller"])
+    s.instantiate()
+    try:
+        s.set_value("period", 0.02)
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
+        s.fmu.exitInitializationMode()
+        refs = []
+        for k in range(6):
+            s.set_value("ground_force", 600.0 + 50.0 * k)
+            s.fmu.doStep(0.01 * k, 0.01)
+            refs.append(s.get_value("reel_speed_ref"))
+        assert refs[0] == refs[1] != refs[2] == refs[3] != refs[4] == refs[5], refs
+        with pytest.raises(FMICallException, match="discard"):
+            s.fmu.doStep(0.06, 0.03)
+        assert any("communication step 0.03 s exceeds the control period 0.02 s" in text
+                   for _, _, text in s.messages), list(s.messages)
+    finally:
+        s.close()
+
+
 def test_winch_fmu_step_response(built):
     """Through the FMU interface: 63.2 % of a speed step at tau_w = 0.16 s."""
     res = fmpy.simulate_fmu(str(built["fmu:winch"]), stop_time=1.0, step_size=0.01,
