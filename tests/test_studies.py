@@ -1184,3 +1184,18 @@ def test_progress_in_a_log_is_one_line_per_twentieth():
     quiet = io.StringIO()
     _Bar(40, enabled=False, stream=quiet).step()
     assert quiet.getvalue() == ""
+
+
+def test_the_system_plugin_writes_the_archive_into_the_workers_own_folder(tmp_path) -> None:
+    """SystemPlugin.setup materializes the archive under worker.local_directory (Dask removes
+    that folder with the worker, also a killed one), where its SystemRef then finds it."""
+    from types import SimpleNamespace
+
+    from orchestrator.parallel import materialize
+    from orchestrator.system_plugin import SystemPlugin
+
+    archive = f"an archive of {tmp_path}".encode()  # new bytes: not materialized before
+    plugin = SystemPlugin(archive)
+    plugin.setup(SimpleNamespace(local_directory=str(tmp_path)))
+    path = Path(materialize(plugin.ref))
+    assert path.is_relative_to(tmp_path) and path.read_bytes() == archive
