@@ -613,3 +613,22 @@ def test_a_barely_slack_segment_pulled_straight_fast_carries_no_force():
     assert np.all(tension == 0.0) and np.all(fa == 0.0) and np.all(fw == 0.0)
     fa, fw = model.end_forces(end, 5.0 * e, length, 0.0, ZERO, RHO)
     assert np.all(fa == 0.0) and np.all(fw == 0.0)
+
+
+def test_the_fmu_publishes_the_mean_force_over_the_step_when_asked() -> None:
+    """average_force: the aircraft end pulled outwards at 5 m/s stretches the tether through
+    the step, so the mean pull over it lies strictly between the pull at its start and at its
+    end (what the FMU publishes without average_force)."""
+    from fmus.tether.fmu import Tether
+
+    pulls = {}
+    for average in (False, True):
+        fmu = Tether(instance_name="t", resources=None)
+        fmu.average_force, fmu.substeps = average, 4
+        fmu.aircraft_vx, fmu.aircraft_vz = 5.0 * 0.8742, 5.0 * -0.4856  # along the tether
+        fmu.enter_initialization_mode()
+        fmu.exit_initialization_mode()
+        start = fmu.aircraft_force
+        fmu.do_step(0.0, 0.01)
+        pulls[average] = fmu.aircraft_force
+    assert start < pulls[True] < pulls[False], (start, pulls)
