@@ -69,20 +69,27 @@ def edited_fmu(built, tmp_path):
     return edit
 
 
+def edited_sources(folder: Path, file: str, old: str, new: str) -> Path:
+    """A copy of fmus/ in ``folder`` with ``old`` in ``file`` (relative to fmus/) replaced by
+    ``new``: the source of a variant FMU."""
+    import shutil
+
+    source = folder / "fmus"
+    shutil.copytree(build.FMU_SOURCE, source, ignore=shutil.ignore_patterns("__pycache__"))
+    path = source / file
+    text = path.read_text()
+    assert old in text, f"{file} no longer has {old!r}"
+    path.write_text(text.replace(old, new))
+    return source
+
+
 @pytest.fixture(scope="session")
 def ideal_winch(built, tmp_path_factory) -> Path:
     """A winch FMU built from modified code: an ideal winch whose reel-out speed equals its
     reference at the end of every step (tau_w shrunk a billion-fold inside the model)."""
-    import shutil
-
     tmp = tmp_path_factory.mktemp("ideal_winch")
-    source = tmp / "fmus"
-    shutil.copytree(build.FMU_SOURCE, source, ignore=shutil.ignore_patterns("__pycache__"))
-    model = source / "winch" / "model.py"
-    text = model.read_text()
-    assert "    decay = math.exp(-h / tau)" in text
-    model.write_text(text.replace("    decay = math.exp(-h / tau)",
-                                  "    tau = 1e-9 * tau\n    decay = math.exp(-h / tau)"))
+    source = edited_sources(tmp, "winch/model.py", "    decay = math.exp(-h / tau)",
+                            "    tau = 1e-9 * tau\n    decay = math.exp(-h / tau)")
     spec = next(s for s in build.FMUS if s.name == "winch")
     return build.build_fmu(spec, tmp / "out", source=source)
 

@@ -14,6 +14,7 @@ import zipfile
 import fmpy
 import numpy as np
 import pytest
+from conftest import edited_sources
 from fmpy.validation import validate_fmu
 
 from orchestrator import __version__, build
@@ -289,12 +290,9 @@ def test_a_build_cut_off_leaves_its_folder_stale(tmp_path, monkeypatch):
 def test_a_variant_package_gets_the_rotor_tables_its_own_code_solves(tmp_path):
     """build_fmu from another ``fmus`` package solves the rotor tables with that package's
     rotor.py (here: a coarser altitude grid), not with this one's."""
-    source = _copy_sources(tmp_path)
-    rotor = source / "common" / "rotor.py"
-    text = rotor.read_text()
-    assert "    h: tuple[float, ...] = (0.0, 500.0, 1000.0)" in text
-    rotor.write_text(text.replace("    h: tuple[float, ...] = (0.0, 500.0, 1000.0)",
-                                  "    h: tuple[float, ...] = (0.0, 1000.0)"))
+    source = edited_sources(tmp_path, "common/rotor.py",
+                            "    h: tuple[float, ...] = (0.0, 500.0, 1000.0)",
+                            "    h: tuple[float, ...] = (0.0, 1000.0)")
     spec = next(s for s in build.FMUS if s.name == "controller")
     fmu = build.build_fmu(spec, tmp_path / "out", tmp_path / "cache", source=source)
     with zipfile.ZipFile(fmu) as zf:
