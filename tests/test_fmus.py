@@ -19,6 +19,13 @@ from orchestrator.master import Slave
 NAMES = [s.name for s in build.FMUS]
 
 
+def _initialize(fmu: fmpy.fmi2.FMU2Slave) -> None:
+    """setupExperiment at 0 s, then through initialization mode with the values set so far."""
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_fmpy_validate_reports_no_problem(built, name):
     """`fmpy validate` (the CLI) finds no problem in the model description."""
@@ -203,9 +210,7 @@ def test_aircraft_fmu_wires_rates_step_and_stuck_rudder(built) -> None:
                             ("initial_q", 0.02), ("initial_r", 0.03), ("rudder_cmd", -0.2),
                             ("rudder_stuck", True), ("rudder_stuck_angle", 0.1)):
             s.set_value(name, value)
-        s.fmu.setupExperiment(startTime=0.0)
-        s.fmu.enterInitializationMode()
-        s.fmu.exitInitializationMode()
+        _initialize(s.fmu)
         assert [s.get_value(v) for v in "pqr"] == [0.01, 0.02, 0.03]
         z0 = s.get_value("z")
         s.fmu.doStep(0.0, 0.05)
@@ -227,9 +232,7 @@ def test_controller_fmu_samples_at_its_period_and_refuses_a_longer_step(built) -
     s.instantiate()
     try:
         s.set_value("period", 0.02)
-        s.fmu.setupExperiment(startTime=0.0)
-        s.fmu.enterInitializationMode()
-        s.fmu.exitInitializationMode()
+        _initialize(s.fmu)
         refs = []
         for k in range(6):
             s.set_value("ground_force", 600.0 + 50.0 * k)
@@ -262,9 +265,7 @@ def test_a_tether_reeled_in_to_nothing_ends_the_run_with_a_message(built):
     s.instantiate()
     fmu, refs = s.fmu, {v.name: v.valueReference for v in s.md.modelVariables}
     fmu.setReal([refs["aircraft_x"], refs["aircraft_z"]], [100.0, -100.0])
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
-    fmu.exitInitializationMode()
+    _initialize(fmu)
     length = fmu.getReal([refs["length"]])[0]
     fmu.doStep(0.0, 0.01)  # 1.5 m left: still a tether
     fmu.setReal([refs["reeled_out"]], [1.5 - length])
@@ -286,9 +287,7 @@ def test_a_step_that_is_not_above_zero_is_refused(built, h):
     s = Slave(f"step_{h}", built["fmu:winch"])
     s.instantiate()
     fmu, refs = s.fmu, {v.name: v.valueReference for v in s.md.modelVariables}
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
-    fmu.exitInitializationMode()
+    _initialize(fmu)
     fmu.setReal([refs["speed_ref"]], [2.0])
     fmu.doStep(0.0, 0.01)
     speed = fmu.getReal([refs["speed"], refs["reeled_out"]])
@@ -307,9 +306,7 @@ def test_an_fmu_instantiates_again_and_again_in_one_process(built):
     for k in range(6):
         s = Slave("winch", built["fmu:winch"])
         s.instantiate()
-        s.fmu.setupExperiment(startTime=0.0)
-        s.fmu.enterInitializationMode()
-        s.fmu.exitInitializationMode()
+        _initialize(s.fmu)
         s.fmu.doStep(0.0, 0.01)
         if k % 2:
             s.close()
@@ -330,9 +327,7 @@ def test_variants_of_one_fmu_run_their_own_code_in_one_process(tmp_path, built, 
     try:
         for s in slaves:
             s.instantiate()
-            s.fmu.setupExperiment(startTime=0.0)
-            s.fmu.enterInitializationMode()
-            s.fmu.exitInitializationMode()
+            _initialize(s.fmu)
             s.set_value("speed_ref", 1.0)
             s.fmu.doStep(0.0, 0.01)
             speeds[s.name] = s.get_value("speed")
@@ -393,9 +388,7 @@ def test_a_tunable_parameter_set_during_a_run_acts(built, name):
     def run(change: tuple[str, float] | None) -> np.ndarray:
         fmu, outputs, refs = _instance(built, name, {}, "tuned")
         try:
-            fmu.setupExperiment(startTime=0.0)
-            fmu.enterInitializationMode()
-            fmu.exitInitializationMode()
+            _initialize(fmu)
             rows = []
             for k in range(20):
                 if change is not None and k == 5:
@@ -450,9 +443,7 @@ def test_what_can_be_set_when_follows_fmi(built):
     assert "speed is an output: it cannot be set" in refused(s, "speed", 5.0)
 
     s, fmu, refs = fresh("controller")
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
-    fmu.exitInitializationMode()
+    _initialize(fmu)
     fmu.setReal([refs["force_ref"]], [650.0])  # tunable, in range
     fmu.doStep(0.0, 0.01)
     assert "force_ref = -5 N: must be at least 0" in refused(s, "force_ref", -5.0)
@@ -475,9 +466,7 @@ def test_each_fmu_saves_restores_and_serializes_its_state(built, tmp_path, ideal
     expected = {}
     for name, (params, inputs) in STATE_CASES.items():
         fmu, outputs, refs = _instance(built, name, params, "original")
-        fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
-        fmu.exitInitializationMode()
+        _initialize(fmu)
         for k in range(50):
             drive_step(fmu, refs, inputs, k)
         state = fmu.getFMUstate()
