@@ -625,7 +625,8 @@ def test_the_fmu_publishes_the_mean_force_over_the_step_when_asked() -> None:
     for average in (False, True):
         fmu = Tether(instance_name="t", resources=None)
         fmu.average_force, fmu.substeps = average, 4
-        fmu.aircraft_vx, fmu.aircraft_vz = 5.0 * 0.8742, 5.0 * -0.4856  # along the tether
+        end = np.array([fmu.aircraft_x, fmu.aircraft_y, fmu.aircraft_z])  # its start
+        fmu.aircraft_vx, fmu.aircraft_vy, fmu.aircraft_vz = 5.0 * end / np.linalg.norm(end)
         fmu.enter_initialization_mode()
         fmu.exit_initialization_mode()
         start = fmu.aircraft_force
