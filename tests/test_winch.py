@@ -109,7 +109,6 @@ def test_the_fmu_steps_by_the_communication_step_it_is_given(h: float) -> None:
     assert fmu.reeled_out == pytest.approx(2.0 * (h - TAU * (1.0 - decay)), rel=1e-9)
 
 
-
 def test_the_fmu_refreshes_its_outputs_from_a_parameter_set_in_initialization_mode() -> None:
     """In initialization mode a get computes the outputs from the values set so far (the
     master iterates connected values to a fixed point before the first step)."""
