@@ -192,7 +192,6 @@ def test_branched_fault_runs_equal_runs_from_the_start(built):
                               trunk.branches[1].results["aircraft.y"])
 
 
-
 def test_a_branch_counts_the_warnings_of_the_part_it_shares(built, monkeypatch):
     """An fmi2Warning logged at 1 s, before the state a branch continues from (1.5 s): the
     branch's fmu_warnings count it, as the same run from the start does."""

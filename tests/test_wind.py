@@ -153,7 +153,6 @@ def test_the_fmu_outputs_the_wind_at_the_end_of_each_step() -> None:
         assert (fmu.wind_x, fmu.wind_y, fmu.wind_z) == tuple(field.at(t))
 
 
-
 @pytest.mark.parametrize(("turbulence", "accepted"), [(1.0, True), (1.0 + 1e-12, False)])
 def test_the_fmu_accepts_a_parameter_at_its_maximum(turbulence: float, accepted: bool) -> None:
     """FMI 2.0 (2.2.7) bounds are inclusive: turbulence = 1 (its max) is valid, just above is
