@@ -254,7 +254,7 @@ def settings_differences(before: dict, now: dict) -> list[str]:
     out = []
     for key in [*now, *(k for k in before if k not in now)]:
         new, old = now.get(key), before.get(key)
-        if key == "system_digest" or new == old:
+        if key in ("system_digest", "environment") or new == old:
             continue
         if key == "no_aftc_too":
             out.append("--no-aftc-too is given but this campaign was started without it" if new
@@ -269,6 +269,16 @@ def settings_differences(before: dict, now: dict) -> list[str]:
             out.append(f"{SETTING_OPTIONS.get(key, f'setting {key}')} {_value_text(new)} "
                        f"differs from the {_value_text(old)} this campaign was started with")
     return out
+
+
+def environment_change(before: object, now: dict[str, str]) -> str:
+    """'' when a campaign's recorded :func:`environment` is ``now``'s, else the first
+    difference, e.g. 'numpy 2.1.0 (now 2.4.6)'."""
+    recorded = before if isinstance(before, dict) else {}
+    for key, value in now.items():
+        if recorded.get(key) != value:
+            return f"{key} {recorded.get(key)} (now {value})"
+    return ""
 
 
 def _cell(v: object) -> str:
@@ -329,7 +339,8 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
     settings = {"seed": seed, "wind_min": wind_min, "wind_max": wind_max,
                 "stop_time": stop_time, "fault_after": fault_after, "no_aftc_too": no_aftc_too,
                 "system": system, "overrides": list(overrides),
-                "fault_value_max": fault_value_max, "system_digest": content_digest(archive)}
+                "fault_value_max": fault_value_max, "system_digest": content_digest(archive),
+                "environment": environment()}
     settings_file = out / "campaign.json"
     if settings_file.exists() and table.exists():
         try:
@@ -340,12 +351,16 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
             raise UsageError(f"{settings_file}: not a campaign's settings ({err}); use another "
                              "--out") from None
         before = {"system": [], "overrides": [], "fault_value_max": 0.0,
-                  "system_digest": settings["system_digest"],  # older folders lack it
-                  **recorded}
+                  "system_digest": settings["system_digest"],  # older folders lack them
+                  "environment": settings["environment"], **recorded}
         if before["system_digest"] != settings["system_digest"]:
             raise UsageError(f"{out}: its rows were computed with another system (digest "
                              f"{before['system_digest']}, now {settings['system_digest']}: the "
                              "FMUs, parameter sets or structure changed); use another --out")
+        changed = environment_change(before["environment"], settings["environment"])
+        if changed:
+            raise UsageError(f"{out}: its rows were computed with {changed}, so they would not "
+                             "replay here; use another --out, or the packages it was run with")
         if "system_digest" in recorded:  # the same system by content, however it is named
             before["system"] = settings["system"]
         differences = settings_differences(before, settings)

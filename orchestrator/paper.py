@@ -299,7 +299,8 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
                   "mean_ground_tether_force_N", "mean_reel_out_speed_mps",
                   "mean_mechanical_power_W", "min_altitude_m",
                   "min_altitude_after_first_loop_m")},
-              "rows": table, "errata": errata, "wall_time_s": time.perf_counter() - wall0}
+              "rows": table, "errata": errata, "wall_time_s": time.perf_counter() - wall0,
+              "provenance": summary.get("provenance")}  # the no-failure run's: FMUs, packages
     _write_tables(out, tables)
     from .paper_figures import draw_all
 

@@ -15,6 +15,7 @@ import json
 import math
 import numbers
 import os
+import platform
 import shutil
 import signal
 import threading
@@ -26,8 +27,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from . import __version__, ssp
 from . import scenario as scen
-from . import ssp
 from .build import BUILD_DIR, SSP_SOURCE, build_all, staleness
 from .master import (
     FmuTerminated,
@@ -38,6 +39,7 @@ from .master import (
     read_cosimulation_description,
 )
 from .observers import CsvWriter, Observer, Progress, Recorder
+from .parallel import environment
 from .scratch import mkdtemp
 from .summary import distance_to_reference, summarize
 
@@ -911,6 +913,7 @@ class _Run:
             fault=fault, armed_from=summary["detector_armed_s"]))
         if reference is not None:
             summary.update(reference_distances(res, reference, fault))
+        summary["provenance"] = provenance(self.master, params)
         return RunResult(res, summary, None, params, options=opt)
 
     def _interrupted(self, opt: RunOptions) -> RunResult:
@@ -956,6 +959,25 @@ def _bare_result(opt: RunOptions, params: dict, status: str, error: str | None) 
     return RunResult(np.empty(0, dtype=[("time", "f8")]),
                      {"status": status, "error": error and " ".join(error.split())}, None,
                      params, options=opt)
+
+
+def provenance(master: Master, params: dict) -> dict:
+    """What a run's numbers depend on, so that it can be told apart and redone later: this
+    package and the packages it and the FMUs import (:func:`parallel.environment`, the same a
+    study checks its workers against) and the platform; each component's FMU (source in the
+    structure, model name, guid, version, generation tool); and every parameter's value at the
+    start, bound, set or the FMU's own start value."""
+    components = {}
+    for name, s in master.slaves.items():
+        md = s.md
+        components[name] = {
+            "source": master.structure.components[name].source,
+            "model_name": md.modelName, "guid": md.guid, "version": md.version,
+            "generation_tool": md.generationTool,
+            "parameters": {v.name: _param(params, name, v.name, master.slaves)
+                           for v in md.modelVariables if v.causality == "parameter"}}
+    return {"awes_cosim": __version__, **environment(), "platform": platform.platform(),
+            "components": components}
 
 
 def _ground_contact(res: np.ndarray) -> float | None:

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from orchestrator import __version__
 from orchestrator.observers import Observer
 from orchestrator.simulation import simulate
 
@@ -221,6 +222,35 @@ def test_replace_runs_the_system_with_another_fmu(built, ideal_winch, tmp_path):
         speeds[name] = np.abs(gap[1:])  # from the first step on (both start at rest)
     assert speeds["variant"].max() < 1e-9
     assert speeds["built"].max() > 1e-3
+
+
+def test_the_summary_records_which_fmus_and_parameter_values_ran(built, ideal_winch, tmp_path):
+    """summary.json's provenance: each component's FMU (a --replace one by its path) with the
+    guid of its model description, every parameter's starting value whether --set, bound by the
+    parameter set (k_c 1.0 where the FMU says 0.6) or the FMU's own start value, and the
+    packages a study checks its workers against."""
+    from fmpy import read_model_description
+
+    from orchestrator.parallel import environment
+
+    r = simulate(stop_time=0.1, replace=[f"winch={ideal_winch}"], overrides=["controller.k_r=-0.5"],
+                 plots=False, progress=False, out_dir=str(tmp_path / "r"))
+    p = json.loads((tmp_path / "r" / "summary.json").read_text())["provenance"]
+    assert p == r.summary["provenance"]
+    winch, aircraft = p["components"]["winch"], p["components"]["aircraft"]
+    assert winch["source"] == str(ideal_winch)
+    assert winch["guid"] == read_model_description(str(ideal_winch)).guid
+    assert aircraft["guid"] == read_model_description(str(built["fmu:aircraft"])).guid
+    assert aircraft["source"] == "resources/aircraft.fmu"  # in the archive
+    controller = p["components"]["controller"]["parameters"]
+    start = {v.name: v.start for v in read_model_description(
+        str(built["fmu:controller"])).modelVariables if v.causality == "parameter"}
+    assert set(controller) == set(start)
+    assert controller["k_r"] == -0.5 and float(start["k_r"]) != -0.5
+    assert controller["k_c"] == 1.0 and float(start["k_c"]) == 0.6
+    assert controller["Jxx"] == float(start["Jxx"])
+    assert {k: p[k] for k in environment()} == environment()
+    assert p["awes_cosim"] == __version__
 
 
 def test_an_fmu_that_cannot_vary_its_step_gets_no_shorter_last_step(edited_fmu, tmp_path):

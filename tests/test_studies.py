@@ -8,6 +8,7 @@ import json
 import math
 import os
 import re
+import shutil
 import subprocess
 import sys
 import time
@@ -31,7 +32,8 @@ def paper(built, tmp_path_factory):
 
 
 def test_paper_writes_every_figure_and_the_table(paper):
-    """Figs 8-17 and table.csv/json, one row per fault point and AFTC setting."""
+    """Figs 8-17 and table.csv/json, one row per fault point and AFTC setting; table.json also
+    says which FMUs and packages computed it."""
     out, tables = paper
     for name in ("fig08_rudder", "fig09_trajectory_no_aftc", "fig10_altitude", "fig11_residual",
                  "fig12_trajectory_aftc", "fig13_moments", "fig14_altitude_no_aftc",
@@ -41,8 +43,11 @@ def test_paper_writes_every_figure_and_the_table(paper):
         rows = list(csv.DictReader(f))
     assert {(r["position"], r["aftc"]) for r in rows} == {
         (p, a) for p in ("bottom", "ascending", "top", "descending") for a in ("True", "False")}
-    assert json.loads((out / "table.json").read_text())["rows"] == json.loads(
-        json.dumps(tables["rows"]))
+    written = json.loads((out / "table.json").read_text())
+    assert written["rows"] == json.loads(json.dumps(tables["rows"]))
+    provenance = written["provenance"]  # the no-failure run's, from its worker
+    assert set(provenance["components"]) == {"aircraft", "tether", "winch", "controller", "wind"}
+    assert provenance["numpy"] == np.__version__
 
 
 def test_a_study_without_variants_leaves_no_earlier_errata_beside_its_table(tmp_path):
@@ -233,6 +238,33 @@ def test_a_resume_may_name_the_same_system_otherwise(campaign):
     assert rows == more
     with pytest.raises(UsageError, match="its rows were computed with another system"):
         run_campaign(out, 3, **{**kw, "structure": str(built_ssp / "no_aftc.ssp")})
+
+
+def test_a_resume_with_other_packages_is_refused(campaign, tmp_path):
+    """campaign.json records the packages and master code the rows were computed with: a
+    resume under another numpy is refused in one line naming it, the folder untouched; a folder
+    from before they were recorded resumes (nothing left to compute)."""
+    from orchestrator.parallel import environment
+    from orchestrator.simulation import UsageError
+
+    src, _, more, kw, *_ = campaign
+    out = tmp_path / "c"
+    shutil.copytree(src, out)
+    settings = json.loads((out / "campaign.json").read_text())
+    assert settings["environment"] == environment()
+    settings["environment"]["numpy"] = "0.0"
+    (out / "campaign.json").write_text(json.dumps(settings))
+    files = {n: (out / n).read_bytes() for n in ("campaign.json", "campaign.csv")}
+    with pytest.raises(UsageError) as err:
+        run_campaign(out, 3, **kw)
+    assert str(err.value) == (
+        f"{out}: its rows were computed with numpy 0.0 (now {environment()['numpy']}), so they "
+        "would not replay here; use another --out, or the packages it was run with")
+    assert {n: (out / n).read_bytes() for n in files} == files
+    del settings["environment"]
+    (out / "campaign.json").write_text(json.dumps(settings))
+    assert run_campaign(out, 3, **kw) == more
+    assert json.loads((out / "campaign.json").read_text())["environment"] == environment()
 
 
 @pytest.mark.parametrize("given", ["address", "file"])
