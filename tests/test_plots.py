@@ -1,6 +1,7 @@
-"""The plots of one run, on a synthetic result table (no FMUs): every file is written, and each
-figure draws the columns it names, in its units (altitude = -z in the NED frame, degrees, rpm),
-with its threshold lines, spans and event lines where the summary puts them."""
+"""The plots of one run and the paper's figures, on synthetic result tables (no FMUs): every
+file is written, and each figure draws the columns it names, in its units (altitude = -z in
+the NED frame, degrees, rpm), with its threshold lines, spans and event lines where the summary
+puts them."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 
-from orchestrator import plots
+from orchestrator import paper_figures, plots
 from orchestrator.summary import deviation_from_reference
 
 COLUMNS = (["time", "aircraft.x", "aircraft.y", "aircraft.z", "controller.rudder_cmd",
@@ -241,3 +242,152 @@ def test_moving_mean() -> None:
     assert np.all(step[t < 0.74] == 0.0) and np.allclose(step[t > 1.26], 1000.0)
     assert np.allclose(plots._moving_mean(t, np.full(len(t), 300.0), 0.5), 300.0)
 
+
+PAPER_COLUMNS = (["time", "aircraft.x", "aircraft.y", "aircraft.z", "aircraft.rudder",
+                  "controller.residual_filtered", "controller.residual_norm"]
+                 + [f"{m}_{a}" for m in ("aircraft.surface_moment", "controller.desired_moment",
+                                         "aircraft.rotor_moment") for a in "xyz"])
+POINTS = {"bottom": 12.0, "ascending": 14.5, "top": 17.0, "descending": 19.5}
+FAULT_POINTS = (("I", "bottom"), ("II", "ascending"), ("III", "top"), ("IV", "descending"))
+AFTC_KEY, NO_AFTC_KEY = ("project", "I", "bottom", True), ("project", "I", "bottom", False)
+
+
+def _paper_run(k: float) -> np.ndarray:
+    """A run over 40 s whose every column is its own curve, offset by ``k`` (each run its own)."""
+    t = np.arange(0.0, 40.0, 0.1)
+    res = np.zeros(len(t), dtype=[(c, float) for c in PAPER_COLUMNS])
+    res["time"] = t
+    for j, column in enumerate(PAPER_COLUMNS[1:]):
+        res[column] = k + j + np.sin(0.3 * t + j)
+    res["aircraft.z"] = -(100.0 + k + 50.0 * np.cos(0.6 * t))  # NED: above the ground
+    return res
+
+
+@pytest.fixture
+def paper(tmp_path: Path, figures) -> tuple[dict[str, Figure], np.ndarray, dict, list[dict]]:
+    """draw_all on a no-failure run, a run per fault point with and without AFTC, and a table
+    whose averages and maxima differ (the figures, the no-failure run, the runs, the table)."""
+    ref = _paper_run(0.0)
+    runs = {("project", p, name, aftc): _paper_run(1.0 + n + 4.0 * aftc)
+            for n, (p, name) in enumerate(FAULT_POINTS) for aftc in (False, True)}
+    table = [{"point": p, "position": name, "aftc": aftc,
+              "avg_distance_m": 1.0 + n + 10.0 * (not aftc),
+              "max_distance_m": 3.0 + 2.0 * n + 30.0 * (not aftc)}
+             for aftc in (False, True) for n, (p, name) in enumerate(FAULT_POINTS)]
+    summaries = {AFTC_KEY: {"fault_detected_time_s": 12.4, "detector_armed_s": 5.0,
+                            "residual_threshold": 3.0},
+                 NO_AFTC_KEY: {"fault_detected_time_s": 12.6, "detector_armed_s": 6.0,
+                               "residual_threshold": 4.0}}
+    paper_figures.draw_all(tmp_path, ref, runs, table, POINTS, 10.0, summaries)
+    return figures, ref, runs, table
+
+
+def test_paper_figures_8_10_11_draw_the_three_scenarios(paper) -> None:
+    """Figs 8, 10, 11: the no-failure run and the bottom fault without and with AFTC, as the
+    rudder in degrees, the altitude -z and the filtered residual; the fault's line and, in
+    Fig. 11, the AFTC run's detection, threshold and the unarmed time before its arming."""
+    figures, ref, runs, _ = paper
+    three = {"no failure": ref, "failure without AFTC": runs[NO_AFTC_KEY],
+             "failure with AFTC": runs[AFTC_KEY]}
+    for name, ylabel, value in (
+            ("fig08_rudder.png", "delta_r (deg)", lambda r: np.degrees(r["aircraft.rudder"])),
+            ("fig10_altitude.png", "height (m)", lambda r: -r["aircraft.z"]),
+            ("fig11_residual.png", "R_2-norm (rad/s^2)",
+             lambda r: r["controller.residual_filtered"])):
+        (ax,) = figures[name].axes
+        lines = _lines(ax)
+        for label, run in three.items():
+            assert np.array_equal(lines[label].get_xdata(), run["time"]), (name, label)
+            assert np.allclose(lines[label].get_ydata(), value(run)), (name, label)
+        assert (ax.get_ylabel(), ax.get_xlabel()) == (ylabel, "time (s)")
+        assert list(lines["fault (12.00 s)"].get_xdata()) == [12.0, 12.0], name
+    lines = _lines(figures["fig11_residual.png"].axes[0])
+    assert list(lines["detected (12.40 s)"].get_xdata()) == [12.4, 12.4]
+    assert list(lines["threshold"].get_ydata()) == [3.0, 3.0]
+    assert _span(figures["fig11_residual.png"].axes[0], "detector not armed yet") == (0.0, 5.0)
+
+
+def test_paper_figures_9_12_draw_the_paths_in_height(paper) -> None:
+    """Figs 9 and 12: the no-failure path with the bottom fault's, without AFTC in Fig. 9 and
+    with it in Fig. 12, as (x, y, -z)."""
+    figures, ref, runs, _ = paper
+    for name, label, run in (("fig09_trajectory_no_aftc.png", "rudder failure, no AFTC",
+                              runs[NO_AFTC_KEY]),
+                             ("fig12_trajectory_aftc.png", "rudder failure, AFTC",
+                              runs[AFTC_KEY])):
+        lines = _lines(figures[name].axes[0])
+        for key, r in (("no failure", ref), (label, run)):
+            drawn = lines[key].get_data_3d()
+            assert all(np.array_equal(d, e) for d, e in zip(
+                drawn, (r["aircraft.x"], r["aircraft.y"], -r["aircraft.z"]), strict=True)), key
+
+
+def test_paper_figure_13_draws_the_moments_of_the_aftc_run(paper) -> None:
+    """Fig. 13: for x, y and z in turn, the AFTC run's surface, desired and rotor moments about
+    that axis, from 5 s before the fault to 25 s after it."""
+    figures, _, runs, _ = paper
+    aftc = runs[AFTC_KEY]
+    axes = figures["fig13_moments.png"].axes
+    assert len(axes) == 3
+    for ax, axis in zip(axes, "xyz", strict=True):
+        lines = _lines(ax)
+        for label, column in (("surfaces", "aircraft.surface_moment"),
+                              ("desired M_d", "controller.desired_moment"),
+                              ("rotors", "aircraft.rotor_moment")):
+            assert np.array_equal(lines[label].get_ydata(), aftc[f"{column}_{axis}"]), (
+                axis, label)
+        assert ax.get_ylabel() == f"M_{axis} (N m)"
+        assert ax.get_xlim() == (7.0, 37.0)
+
+
+def test_paper_figures_14_15_draw_each_fault_point_without_and_with_aftc(paper) -> None:
+    """Figs 14 and 15: the no-failure altitude and, per fault point, that point's run without
+    AFTC (Fig. 14) or with it (Fig. 15), labelled with the point's fault time."""
+    figures, ref, runs, _ = paper
+    for name, aftc, title in (("fig14_altitude_no_aftc.png", False, "without AFTC"),
+                              ("fig15_altitude_aftc.png", True, "with AFTC")):
+        (ax,) = figures[name].axes
+        lines = _lines(ax)
+        assert np.array_equal(lines["no failure"].get_ydata(), -ref["aircraft.z"])
+        for p, position in FAULT_POINTS:
+            run = runs[("project", p, position, aftc)]
+            line = lines[f"{p} {position} ({POINTS[position]:.2f} s)"]
+            assert np.array_equal(line.get_ydata(), -run["aircraft.z"]), (name, p)
+        assert ax.get_title().endswith(f"rudder fault {title}") and ax.get_ylabel() == (
+            "height (m)")
+
+
+def test_paper_figures_16_17_bar_the_table_distances_against_the_target(paper) -> None:
+    """Figs 16 and 17: per fault point of the table's rows without AFTC (16) or with it (17), the
+    average and the maximum distance as bars of those heights, labelled with the point, below
+    the top of the axis; the 10 m target as a line; the legend names the bars, then it."""
+    figures, _, _, table = paper
+    for name, aftc, title in (("fig16_distance_no_aftc.png", False, "without AFTC"),
+                              ("fig17_distance_aftc.png", True, "with AFTC")):
+        (ax,) = figures[name].axes
+        rows = [r for r in table if r["aftc"] is aftc]
+        bars = {c.get_label(): c for c in ax.containers}
+        for label, key in (("average", "avg_distance_m"), ("maximum", "max_distance_m")):
+            heights = [b.get_height() for b in bars[label]]
+            assert heights == [r[key] for r in rows], (name, label)
+        for label, dx in (("average", -0.2), ("maximum", 0.2)):  # beside their tick
+            centres = [b.get_x() + b.get_width() / 2 for b in bars[label]]
+            assert np.allclose(centres, ax.get_xticks() + dx), (name, label)
+        assert [t.get_text() for t in ax.get_xticklabels()] == [
+            f"{p}\n{position}" for p, position in FAULT_POINTS]
+        top = max(r[k] for r in rows for k in ("avg_distance_m", "max_distance_m"))
+        assert ax.get_ylim()[1] > max(top, paper_figures.TARGET_M)
+        target = _lines(ax)["project target with AFTC: at most 10 m"]
+        assert list(target.get_ydata()) == [10.0, 10.0]
+        assert [t.get_text() for t in ax.get_legend().get_texts()] == [
+            "average", "maximum", "project target with AFTC: at most 10 m"]
+        assert ax.get_title().endswith(f"(10.0 s), {title}") and ax.get_ylabel() == (
+            "distance (m)")
+
+
+def test_paper_figures_need_both_bottom_fault_runs(tmp_path: Path, figures) -> None:
+    """Without the bottom fault's AFTC run (a failed run), draw_all draws nothing rather than
+    failing after the study."""
+    runs = {NO_AFTC_KEY: _paper_run(1.0)}
+    paper_figures.draw_all(tmp_path, _paper_run(0.0), runs, [], POINTS, 10.0)
+    assert figures == {}
