@@ -425,9 +425,9 @@ def _only_campaign_in(out: Path) -> Iterator[None]:
     it: a second campaign on the same folder (a requeued batch job that overlaps the first) is
     one line, not the same rows computed twice into one table. An flock (fcntl),
     which Linux's NFS client turns into a POSIX lock; without fcntl there is no lock."""
-    from .simulation import UsageError
+    from .simulation import UsageError, make_out_dir
 
-    out.mkdir(parents=True, exist_ok=True)
+    make_out_dir(out)
     try:
         import fcntl
     except ImportError:

@@ -278,11 +278,12 @@ def report(s: dict, out_dir: Path) -> str:
 
 def _build(args: argparse.Namespace) -> int:
     from .build import BUILD_DIR, build_all
-    from .simulation import check_out_dir
+    from .simulation import check_out_dir, make_out_dir
 
     if args.out:
         check_out_dir(args.out)
     folder = Path(args.out) if args.out else BUILD_DIR
+    make_out_dir(folder, named=bool(args.out))
     out = build_all(folder, force=args.force)
     if not out.reason:
         print(f"{folder}: up to date with its sources, nothing to build (--force builds again)",

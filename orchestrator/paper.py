@@ -178,7 +178,7 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
     Every variant is a study of its own: its own no-failure run, fault points and distances, so
     a variant that changes the nominal flight (or raises a false alarm) is judged on its own path.
     """
-    from .simulation import check_out_dir, refuse_owned
+    from .simulation import check_out_dir, make_out_dir, refuse_owned
 
     check_out_dir(out)
     refuse_owned(overrides, OWNED)
@@ -195,7 +195,7 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
     flies = {"project": True, **{v.name: v.fault_runs for v in VARIANTS}}
     wall0 = time.perf_counter()
     with dask_client(workers, scheduler, scheduler_file) as client:
-        out.mkdir(parents=True, exist_ok=True)  # the cluster first: if unreachable, no --out
+        make_out_dir(out)  # the cluster first: if unreachable, no --out
         if keep_runs and (scheduler or scheduler_file):
             log(f"note: --keep-runs: the workers write each run's files into "
                 f"{out.resolve() / 'runs'}, which must be a folder they all see")

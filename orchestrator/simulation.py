@@ -266,6 +266,16 @@ def check_out_dir(path: str | os.PathLike) -> None:
         raise UsageError(f"--out {path}: exists and is not a folder")
 
 
+def make_out_dir(path: Path, named: bool = True) -> None:
+    """Make the output folder ``path`` (and its parents), or a UsageError saying why it cannot
+    be made, naming --out when the user gave it (``named``)."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UsageError(f"{'--out ' if named else ''}{path}: cannot make the folder "
+                         f"({err.strerror or err})") from None
+
+
 def variant_with_file(variant: str, structure: str | os.PathLike) -> UsageError:
     """The error for a variant given beside a structure file."""
     return UsageError(f"--variant {variant}: a structure file is given too ({structure}); a "
@@ -620,11 +630,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         for s in slaves.values():
             s.wall = 0.0  # from here on: time in the FMUs while stepping
         if opt.keep_files:
-            try:
-                out_dir.mkdir(parents=True, exist_ok=True)
-            except OSError as err:  # bad input: nothing is made
-                raise UsageError(f"{'--out ' if opt.out_dir else ''}{out_dir}: cannot make the "
-                                 f"folder ({err.strerror or err})") from None
+            make_out_dir(out_dir, named=bool(opt.out_dir))  # bad input: nothing is made
         obs: list[Observer] = [CsvWriter(out_dir / "results.csv"), recorder]
         if opt.progress:
             obs.append(Progress())

@@ -83,6 +83,17 @@ def test_an_out_that_is_a_file_is_one_line(tmp_path, command):
     assert afile.read_text() == "mine"
 
 
+@pytest.mark.parametrize("command", [["build"], ["paper", "--no-variants", "--workers", "1"],
+                                     ["campaign", "--runs", "1", "--workers", "1"]])
+def test_an_out_that_cannot_be_made_is_one_line(built, command):
+    """--out where no folder can be made: one line naming --out and the reason, exit 2, as
+    from run (build, paper and campaign gave the bare OSError, without the option)."""
+    out = cli(*command, "--out", "/proc/awes-cosim-test")
+    assert (out.returncode, out.stderr.strip().splitlines()[-1]) == (
+        2, "awes-cosim: error: --out /proc/awes-cosim-test: cannot make the folder (No such "
+           "file or directory)")
+
+
 @pytest.mark.parametrize("args, message", [
     (["--set", "nonsense"], "--set 'nonsense': expected component.parameter=value"),
     (["--set", "controller.nope=1"], "--set controller.nope=1: controller has no variable 'nope'"),
