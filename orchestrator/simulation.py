@@ -982,7 +982,7 @@ def provenance(master: Master, params: dict) -> dict:
             "generation_tool": md.generationTool,
             "parameters": {v.name: _param(params, name, v.name, master.slaves)
                            for v in md.modelVariables if v.causality == "parameter"}}
-    return {"awes_cosim": __version__, **environment(), "platform": platform.platform(),
+    return {"awes-cosim": __version__, **environment(), "platform": platform.platform(),
             "components": components}
 
 

@@ -261,7 +261,7 @@ def test_the_summary_records_which_fmus_and_parameter_values_ran(built, ideal_wi
     assert controller["k_c"] == 1.0 and float(start["k_c"]) == 0.6
     assert controller["Jxx"] == float(start["Jxx"])
     assert {k: p[k] for k in environment()} == environment()
-    assert p["awes_cosim"] == __version__
+    assert p["awes-cosim"] == __version__
 
 
 def test_an_fmu_that_cannot_vary_its_step_gets_no_shorter_last_step(edited_fmu, tmp_path):
