@@ -39,6 +39,7 @@ from .parallel import (
     check_environment,
     dask_client,
     environment,
+    environment_difference,
     run_one,
     share_system,
     system_archive,
@@ -271,16 +272,6 @@ def settings_differences(before: dict, now: dict) -> list[str]:
     return out
 
 
-def environment_change(before: object, now: dict[str, str]) -> str:
-    """'' when a campaign's recorded :func:`environment` is ``now``'s, else the first
-    difference, e.g. 'numpy 2.1.0 (now 2.4.6)'."""
-    recorded = before if isinstance(before, dict) else {}
-    for key, value in now.items():
-        if recorded.get(key) != value:
-            return f"{key} {recorded.get(key)} (now {value})"
-    return ""
-
-
 def _cell(v: object) -> str:
     """A row's value as campaign.csv holds it (so fresh and resumed rows compare equal)."""
     if isinstance(v, float):
@@ -357,10 +348,12 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
             raise UsageError(f"{out}: its rows were computed with another system (digest "
                              f"{before['system_digest']}, now {settings['system_digest']}: the "
                              "FMUs, parameter sets or structure changed); use another --out")
-        changed = environment_change(before["environment"], settings["environment"])
+        changed = environment_difference(settings["environment"], before["environment"])
         if changed:
-            raise UsageError(f"{out}: its rows were computed with {changed}, so they would not "
-                             "replay here; use another --out, or the packages it was run with")
+            key, old, now = changed
+            raise UsageError(f"{out}: its rows were computed with {key} {old} (now {now}), so "
+                             "they would not replay here; use another --out, or the packages "
+                             "it was run with")
         if "system_digest" in recorded:  # the same system by content, however it is named
             before["system"] = settings["system"]
         differences = settings_differences(before, settings)

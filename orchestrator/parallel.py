@@ -68,14 +68,24 @@ def environment() -> dict[str, str]:
             "pythonfmu": pythonfmu.__version__}
 
 
+def environment_difference(expected: dict[str, str], other: object
+                           ) -> tuple[str, str | None, str] | None:
+    """The first entry of the :func:`environment` ``expected`` that ``other`` (another
+    environment; anything but a dict counts as empty) does not share, as (name, other's
+    value or None, expected's value), or None when it shares them all."""
+    theirs = other if isinstance(other, dict) else {}
+    return next(((key, theirs.get(key), value) for key, value in expected.items()
+                 if theirs.get(key) != value), None)
+
+
 def environment_mismatch(local: dict[str, str], workers: dict[str, dict[str, str]]) -> str:
     """'' when every worker runs what this process runs, else one line naming the difference."""
     for address, theirs in sorted(workers.items()):
-        for key, value in local.items():
-            if theirs.get(key) != value:
-                return (f"worker {address} runs {key} {theirs.get(key)}, the study {value}: "
-                        "install the same awes-cosim and packages on every worker, or its rows "
-                        "would not replay here")
+        differs = environment_difference(local, theirs)
+        if differs:
+            key, value, ours = differs
+            return (f"worker {address} runs {key} {value}, the study {ours}: install the same "
+                    "awes-cosim and packages on every worker, or its rows would not replay here")
     return ""
 
 
