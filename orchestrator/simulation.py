@@ -68,6 +68,10 @@ class RunTimeout(SimulationError):  # noqa: N818 - a failure of the run (exit co
         super().__init__(text)  # the watchdog raises the class: this text
 
 
+class _Taken(Exception):  # noqa: N818
+    """Raised in a run's own thread to take the place of a watchdog's exception there."""
+
+
 class UsageError(ValueError):
     """A bad option value, stated in one line."""
 
@@ -154,14 +158,24 @@ class _DeferredStop:
 
     def disarm(self) -> None:
         """No timeout from here on (the FMUs are being closed); a watchdog's exception not yet
-        raised is withdrawn."""
-        with self._lock:
-            self.deadline = None
-            if self._watchdog is not None:
-                self._watchdog.cancel()
-            if self._fired:
+        raised is replaced by one raised and taken here.
+
+        Withdrawing it with PyThreadState_SetAsyncExc(thread, NULL) would leave CPython 3.11's
+        eval breaker set for good: the interpreter then loops forever at its next Python call
+        under any trace or profile function (coverage, a debugger, cProfile)."""
+        try:
+            with self._lock:
+                self.deadline = None
+                if self._watchdog is not None:
+                    self._watchdog.cancel()
+            if self._fired and threading.get_ident() == self._thread:
                 ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(self._thread),
-                                                           ctypes.c_void_p(0))
+                                                           ctypes.py_object(_Taken))
+                until = time.monotonic() + 1.0
+                while time.monotonic() < until:  # raised at the loop's first jump back
+                    pass
+        except (_Taken, RunTimeout):  # or the watchdog's own, raised before it was replaced
+            self.deadline = None
 
     def consume(self) -> bool:
         """Whether a stop was asked for and not yet raised; it is then taken as handled."""

@@ -442,7 +442,7 @@ def test_an_fmus_warnings_reach_the_user(lag_system, tmp_path):
     proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", str(lag_system),
                            "--stop-time", "1", "--step", "0.1", "--set", "B.u_limit=0.5",
                            "--quiet", "--no-plots", "--out", str(out)],
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((out / "summary.json").read_text())
     r = np.genfromtxt(out / "results.csv", delimiter=",", names=True)
@@ -895,3 +895,35 @@ def test_an_fmu_call_stuck_past_the_timeout_is_interrupted(lag_system, tmp_path,
     run("after", timeout=30.0)
     assert (results["after"].summary["status"], results["after"].summary["error"]) == (
         "completed", None)
+
+
+STUCK_THEN_PROFILED = """
+import os, sys
+import orchestrator.simulation as sim
+from orchestrator import simulate
+sim.STUCK_GRACE = 0.5
+r = simulate(structure=sys.argv[1], stop_time=2.0, step=0.1, plots=False, progress=False,
+             out_dir=sys.argv[2], timeout=3.0, overrides=["B.hang_after=0.5"])
+print(r.summary["error"], flush=True)
+sys.setprofile(lambda frame, event, arg: None)  # as cProfile, coverage or a debugger would
+print(sum(len(str(i)) for i in range(1000)), flush=True)
+os._exit(0)  # pythonfmu's native library may corrupt the heap in a full teardown
+"""
+
+
+def test_after_a_stuck_call_was_interrupted_a_profiled_interpreter_runs_on(lag_system, tmp_path):
+    """The watchdog's exception is taken in the run's thread, not withdrawn with
+    PyThreadState_SetAsyncExc(thread, NULL), which leaves CPython 3.11's eval breaker set: the
+    next Python call under a profile or trace function then never returns (measured: the
+    process spun until killed, deaf to SIGTERM)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "stuck.py"
+    script.write_text(STUCK_THEN_PROFILED)
+    done = subprocess.run([sys.executable, str(script), str(lag_system), str(tmp_path / "out")],
+                          capture_output=True, text=True, timeout=60)
+    lines = done.stdout.splitlines()
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "stuck in an FMU call, interrupted" in lines[0]
+    assert lines[1] == "2890"
