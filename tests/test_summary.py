@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.observers import CsvWriter
+from orchestrator.observers import CsvWriter, Progress
 from orchestrator.results import load_results
 from orchestrator.summary import (
     AWES_COLUMNS,
@@ -211,3 +211,48 @@ def test_results_csv_holds_each_block_as_soon_as_it_is_written(tmp_path: Path) -
     assert path.read_text().splitlines() == ["time,a", "0,0", "0.1,1"]
     writer.finish()
     assert path.read_text().splitlines() == ["time,a", "0,0", "0.1,1", "0.2,2"]
+
+
+class _Terminal:
+    """A stream that says it is a terminal and keeps what is written to it."""
+
+    def __init__(self, tty: bool) -> None:
+        self.tty, self.text = tty, ""
+
+    def isatty(self) -> bool:
+        return self.tty
+
+    def write(self, text: str) -> None:
+        self.text += text
+
+    def flush(self) -> None:
+        pass
+
+
+def test_the_progress_bar_draws_on_a_terminal_only_and_ends_full(monkeypatch):
+    """At most one redraw every 0.2 s of wall time, the last point drawn even within it,
+    the stepping's real-time factor from the wall time since start; nothing in a log."""
+    from types import SimpleNamespace
+
+    import orchestrator.observers
+
+    clock = iter([100.0, 100.1, 100.15, 100.5, 100.6, 200.0])  # start, one per update; start
+    monkeypatch.setattr(orchestrator.observers, "time",
+                        SimpleNamespace(perf_counter=lambda: next(clock)))
+    term = _Terminal(tty=True)
+    bar = Progress(term, width=10)
+    bar.start([], 0.0, 10.0)
+    for t in (1.0, 2.0, 5.0, 10.0):
+        bar.update(t, np.zeros(0))
+    bar.finish()
+    drawn = term.text.split("\r")[1:]
+    assert drawn[0] == "[#.........]    1.00 / 10.00 s ( 10.0x real time stepping)"
+    assert len(drawn) == 3  # 2.0 s came 0.05 s after the first redraw
+    assert drawn[1].startswith("[#####.....]    5.00 / 10.00 s ( 10.0x")
+    assert drawn[2] == "[##########]   10.00 / 10.00 s ( 16.7x real time stepping)\n"
+    log = _Terminal(tty=False)
+    quiet = Progress(log)
+    quiet.start([], 0.0, 10.0)
+    quiet.update(10.0, np.zeros(0))
+    quiet.finish()
+    assert log.text == ""
