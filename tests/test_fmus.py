@@ -144,7 +144,9 @@ def test_the_fmus_run_where_the_project_cannot_be_imported(built, tmp_path):
         f"for fmu in {fmus!r}:\n"
         "    res = fmpy.simulate_fmu(fmu, stop_time=1.0, step_size=0.01,\n"
         "                            fmi_type='CoSimulation')\n"
-        "    print(fmu.rsplit('/', 1)[-1], len(res), flush=True)\n")
+        "    print(fmu.rsplit('/', 1)[-1], len(res), flush=True)\n"
+        "import os\n"
+        "os._exit(0)\n")  # as orchestrator.cli.exit_now: no teardown (pythonfmu issue #228)
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                          timeout=300, cwd=tmp_path, env={**os.environ, "TMPDIR": str(tmp_path)})
     assert out.returncode == 0, out.stdout + out.stderr
