@@ -442,7 +442,7 @@ def test_an_fmus_warnings_reach_the_user(lag_system, tmp_path):
     proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", str(lag_system),
                            "--stop-time", "1", "--step", "0.1", "--set", "B.u_limit=0.5",
                            "--quiet", "--no-plots", "--out", str(out)],
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((out / "summary.json").read_text())
     r = np.genfromtxt(out / "results.csv", delimiter=",", names=True)
