@@ -686,7 +686,12 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         raise
     finally:
         stop.closing = True  # a signal now is only recorded: every FMU gets closed
-        stop.disarm()
+        for _ in range(2):  # the watchdog's RunTimeout may land on this very call, once
+            try:
+                stop.disarm()
+                break
+            except RunTimeout:
+                pass
         wall = time.perf_counter() - wall0
         with contextlib.ExitStack() as closing:  # in this order, each even if one before fails
             closing.callback(stop.close)

@@ -927,3 +927,43 @@ def test_after_a_stuck_call_was_interrupted_a_profiled_interpreter_runs_on(lag_s
     assert done.returncode == 0, done.stderr[-2000:]
     assert "stuck in an FMU call, interrupted" in lines[0]
     assert lines[1] == "2890"
+
+
+def test_a_watchdog_firing_as_the_run_closes_still_closes_every_fmu(lag_system, tmp_path):
+    """The watchdog's RunTimeout lands at the next Python call of the run's thread: if that is
+    disarm itself (the run's last step done, its FMUs not yet closed), the FMUs are still
+    terminated and freed and the run keeps its results. The moment is made exact with a
+    trace function that fires the watchdog on the line that calls disarm."""
+    import inspect
+    import sys
+
+    import orchestrator.master as master_module
+    import orchestrator.simulation as sim
+
+    source, first = inspect.getsourcelines(sim.simulate)
+    calls = [first + k for k, line in enumerate(source) if line.strip() == "stop.disarm()"]
+    assert len(calls) == 1
+    fired = []
+
+    def on_simulate(frame, event, arg):
+        if event == "line" and frame.f_lineno == calls[0] and not fired:
+            fired.append(frame.f_locals["stop"])
+            fired[0]._interrupt()  # its RunTimeout is raised on this line, before the call
+        return on_simulate
+
+    def tracer(frame, event, arg):
+        return on_simulate if frame.f_code is sim.simulate.__code__ else None
+
+    open_before = set(master_module._INSTANCES)
+    previous = sys.gettrace()
+    sys.settrace(tracer)
+    try:
+        r = simulate(structure=str(lag_system), fault="none", stop_time=1.0, step=0.1,
+                     timeout=600.0, plots=False, progress=False, out_dir=str(tmp_path / "r"))
+    finally:
+        sys.settrace(previous)
+    assert len(fired) == 1 and fired[0].timed_out
+    assert set(master_module._INSTANCES) == open_before  # every FMU of the run freed
+    assert r.summary["status"] == "completed"
+    rows = np.genfromtxt(tmp_path / "r" / "results.csv", delimiter=",", names=True)
+    assert rows["time"][-1] == pytest.approx(1.0)
