@@ -410,6 +410,45 @@ def test_a_tunable_parameter_set_during_a_run_acts(built, name):
         assert np.abs(after[5:] - before[5:]).max() > 0.0, f"{name}.{v.name} set mid-run acts"
 
 
+INITIAL_INPUTS = {"winch": {"speed_ref": 1.0}, "wind": {},
+                  "aircraft": {"elevator_cmd": 0.05, "wind_x": 10.0, "rotor_1_cmd": 300.0},
+                  "tether": {"aircraft_x": 200.0, "wind_x": 8.0}, **TUNED_INPUTS}
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_outputs_after_initialization_do_not_depend_on_reads_in_it(built, name):
+    """The outputs a master reads after fmi2ExitInitializationMode (to set the inputs of the
+    others before the first doStep) are those initialization mode showed for the final inputs,
+    whether or not the master read any there (plain fmpy, three instances: one reads outputs
+    before its inputs are set, one after, one never). The controller kept the outputs of its
+    last read in initialization mode: its declared start values (0 m/s reel-out speed
+    reference) for a master that does not read there, its commands for one that does."""
+    md = fmpy.read_model_description(str(built[f"fmu:{name}"]))
+    inputs = INITIAL_INPUTS[name]
+    after, shown = {}, None
+    for reads in ("before", "after", "never"):
+        fmu, outputs, refs = _instance(built, name, {}, f"reads_{reads}")
+        try:
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+            if reads == "before":
+                fmu.getReal(outputs)
+            if inputs:
+                fmu.setReal([refs[v] for v in inputs], list(inputs.values()))
+            if reads == "after":
+                shown = fmu.getReal(outputs)
+            fmu.exitInitializationMode()
+            after[reads] = fmu.getReal(outputs)
+            fmu.doStep(0.0, 0.01)
+            fmu.terminate()
+        finally:
+            fmu.freeInstance()
+    names = [v.name for v in md.modelVariables if v.valueReference in outputs]
+    for reads, values in after.items():
+        differ = [n for n, a, b in zip(names, values, shown, strict=True) if a != b]
+        assert not differ, f"{name}, read {reads} setting inputs in initialization: {differ}"
+
+
 def test_what_can_be_set_when_follows_fmi(built):
     """FMI 2.0 (3.2.3, 4.2.4): outputs are never set; fixed parameters until initialization
     ends, in any order and out of range on the way (checked when it is entered); after it a

@@ -172,6 +172,8 @@ class Controller(AwesSlave):
         self._sample(self.start_time)
 
     def start(self) -> None:
+        self.initial_outputs()  # what initialization mode shows for the final inputs, read
+        # there or not (the outputs kept their start values for a master that did not read)
         self.setup()  # fresh filters: the first doStep takes the first sample
         self._next_sample = self.start_time
 
