@@ -85,6 +85,33 @@ def test_parameter_ranges_are_in_the_model_description(built):
     assert float(bounded["controller.elevation"][1]) == pytest.approx(math.pi / 2)
 
 
+@pytest.mark.parametrize("name", NAMES)
+def test_start_values_are_the_values_the_fmu_has(built, name):
+    """Every start value of the model description is the value the FMU has after
+    fmi2Instantiate, bit for bit (a master that sets every start value, as many do, runs the
+    FMU as one that sets none), and a Real bound reads back as the bound the FMU checks.
+    pythonfmu writes Reals with 16 significant digits, which do not round-trip every double:
+    controller.omega_min read 104.7197551196598 for 104.71975511965977 rad/s."""
+    fmu, _, refs = _instance(built, name, {}, "starts")
+    try:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        get = {"Real": fmu.getReal, "Integer": fmu.getInteger, "Boolean": fmu.getBoolean,
+               "String": fmu.getString}
+        parse = {"Real": float, "Integer": int, "Boolean": lambda s: s in ("true", "1"),
+                 "String": str.encode}
+        md = fmpy.read_model_description(str(built[f"fmu:{name}"]))
+        for v in md.modelVariables:
+            if v.start is not None:
+                value = get[v.type]([refs[v.name]])[0]
+                assert parse[v.type](v.start) == value, (v.name, v.start, value)
+    finally:
+        fmu.freeInstance()
+    if name == "controller":
+        elevation = next(v for v in md.modelVariables if v.name == "elevation")
+        assert float(elevation.max) == math.pi / 2  # the FMU accepts pi/2, and no more
+
+
 def test_what_fmi_cannot_say_of_a_range_is_in_the_vendor_annotations(built):
     """A min="0" that excludes 0 and a String's choices are named in the model description's
     VendorAnnotations (FMI 2.0 section 2.2.6): the master reads them, inspect shows them."""

@@ -31,6 +31,9 @@
   when initialization is entered and left); inputs and tunable parameters at any time, a
   tunable parameter's range checked as it is set. pythonfmu 0.7 turns every exception into
   fmi2Fatal, so a refused set is fatal for the instance, with its message logged.
+* Real start values and bounds are written as Python's shortest repr, which reads back as the
+  same double (pythonfmu's 16 significant digits do not: 104.71975511965977 became
+  104.7197551196598), so a tool that sets every start value runs the FMU as one that sets none.
 * DefaultExperiment stepSize is the 10 ms communication step the FMUs are made for (what
   fmpy's simulate_fmu and other tools take when not told).
 """
@@ -380,12 +383,14 @@ class AwesSlave(Fmi2Slave):
             real = sv.find("Real")
             if real is not None and name in self._units:
                 real.set("unit", self._units[name])
+            if real is not None and "start" in real.attrib:  # pythonfmu's 16 digits lose
+                real.set("start", _real_text(getattr(self, name)))  # the last bit of some
             typed = real if real is not None else sv.find("Integer")
             if typed is not None and name in self._bounds:
                 lo, hi, _ = self._bounds[name]
                 for key, bound in (("min", lo), ("max", hi)):
                     if bound is not None:
-                        typed.set(key, f"{bound:.16g}" if real is not None else str(int(bound)))
+                        typed.set(key, _real_text(bound) if real is not None else str(int(bound)))
         used = sorted(set(self._units.values()))
         units = Element("UnitDefinitions")
         for u in used:
@@ -464,6 +469,13 @@ class SerializedFmuState:
         unpickler = pickle.Unpickler(io.BytesIO(head["attrs"]))
         unpickler.persistent_load = slave._cache.__getitem__
         return unpickler.load()
+
+
+def _real_text(value: float) -> str:
+    """A Real for the model description: the shortest text that reads back as the same double
+    ('0.1', '104.71975511965977'), without the '.0' of a whole number, as pythonfmu writes it."""
+    text = repr(float(value))
+    return text[:-2] if text.endswith(".0") else text
 
 
 def check_bounds(name: str, value: float, unit: str, minimum: float | None, maximum: float | None,
