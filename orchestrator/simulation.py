@@ -282,11 +282,20 @@ def check_out_dir(path: str | os.PathLike) -> None:
 
 def make_out_dir(path: Path, named: bool = True) -> None:
     """Make the output folder ``path`` (and its parents), or a UsageError saying why it cannot
-    be made, naming --out when the user gave it (``named``)."""
+    be made or written in (read-only, no permission), naming --out when the user gave it
+    (``named``): found before the work whose files would go there, not at its end."""
+    import tempfile
+
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise UsageError(f"{'--out ' if named else ''}{path}: cannot make the folder "
+                         f"({err.strerror or err})") from None
+    try:
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".awes-cosim-write-test-"):
+            pass
+    except OSError as err:
+        raise UsageError(f"{'--out ' if named else ''}{path}: cannot write in the folder "
                          f"({err.strerror or err})") from None
 
 

@@ -94,6 +94,22 @@ def test_an_out_that_cannot_be_made_is_one_line(built, command):
            "file or directory)")
 
 
+@pytest.mark.parametrize("command", [["run", "--stop-time", "0.1"], ["build"],
+                                     ["paper", "--no-variants", "--workers", "1"],
+                                     ["campaign", "--runs", "1", "--workers", "1"]])
+def test_an_out_folder_that_cannot_be_written_is_one_line_before_any_work(built, command):
+    """--out an existing folder nothing can be written in (/sys: no permission, or read-only,
+    also for root): one line naming --out, exit 2, before any run. paper flew the whole
+    study and then failed on table.json; run named summary.json or trajectory.png, not --out
+    (found with a read-only bind mount as --out)."""
+    out = cli(*command, "--out", "/sys")
+    assert out.returncode == 2, out.stderr
+    assert re.fullmatch(r"awes-cosim: error: --out /sys: cannot write in the folder "
+                        r"\((Permission denied|Read-only file system)\)",
+                        out.stderr.strip().splitlines()[-1]), out.stderr
+    assert "no-failure run" not in out.stdout  # the study did not start
+
+
 @pytest.mark.parametrize("args, message", [
     (["--set", "nonsense"], "--set 'nonsense': expected component.parameter=value"),
     (["--set", "controller.nope=1"], "--set controller.nope=1: controller has no variable 'nope'"),
