@@ -304,6 +304,8 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
     check_out_dir(out)
     if runs < 1:
         raise UsageError(f"--runs {runs}: must be at least 1")
+    if seed < 0:  # numpy's seed sequence takes none below 0, nor does a row's draw
+        raise UsageError(f"--seed {seed}: must be at least 0")
     if not 0 < wind_min <= wind_max:
         raise UsageError(f"--wind-min {wind_min} --wind-max {wind_max}: need 0 < min <= max")
     if not 0 <= fault_after < stop_time:

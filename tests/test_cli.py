@@ -216,6 +216,7 @@ def test_bad_input_gets_one_clear_line_and_exit_code_2(built, tmp_path, args, me
      "--set tether.n_nodes=0: 0 is below the minimum of n_nodes, 1"),
     (["campaign", "--runs", "1", "--set", "wind.mean_speed=9"],
      "the study sets wind.mean_speed itself (drawn in --wind-min..--wind-max)"),
+    (["campaign", "--runs", "1", "--seed", "-1"], "--seed -1: must be at least 0"),
     (["campaign", "--runs", "1", "--wind-min", "0"],
      "--wind-min 0.0 --wind-max 14.0: need 0 < min <= max"),
     (["campaign", "--runs", "1", "--fault-value-max", "95"],
