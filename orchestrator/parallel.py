@@ -148,6 +148,61 @@ def _tcp_reason(address: str) -> str | None:
         return err.strerror or None
 
 
+class _NotAScheduler(Exception):  # noqa: N818 - what the other side is not
+    """Something accepted the connection at a --scheduler address but did not answer Dask's
+    handshake (another service: the scheduler's dashboard, say)."""
+
+
+def _handshake(address: str) -> None:
+    """Open and close one Dask comm to ``address``, its handshake included, in bounded time:
+    distributed's ``connect`` (2026.11) bounds the connection by its timeout but then waits
+    for the other side's handshake without limit, so a Client of a port where another
+    service listens (the dashboard's, 8787, for 8786) waited for ever, or read the service's
+    reply as a frame length (MemoryError). Raises what ``connect`` raises before it has a
+    connection (refused, unknown host, no answer: OSError; a bad address: ValueError), or
+    _NotAScheduler. Run in a thread of its own, which works also where an event loop runs."""
+    import asyncio
+
+    from distributed.comm import connect
+    from distributed.comm.core import CommClosedError, FatalCommClosedError
+
+    limit = CONNECT_TIMEOUT + 2.0  # connect's own timeout first, for a refused connection
+    not_dask = ("something accepts connections there but does not answer as a Dask "
+                "scheduler ({}; the address is the one `dask scheduler` prints as "
+                "'Scheduler at', not its dashboard's)")
+
+    async def probe() -> None:
+        try:
+            comm = await asyncio.wait_for(connect(address, timeout=CONNECT_TIMEOUT), limit)
+        except (FatalCommClosedError, ValueError):
+            raise
+        except CommClosedError:  # connect retries these until it has a connection
+            raise _NotAScheduler(not_dask.format("it closed the connection")) from None
+        except TimeoutError:  # the limit here, not connect's own (an OSError)
+            raise _NotAScheduler(not_dask.format(f"no handshake within {limit:g} s")
+                                 ) from None
+        except OSError:
+            raise
+        except Exception as err:  # its reply read as Dask's frames
+            raise _NotAScheduler(not_dask.format(f"its reply: {type(err).__name__}")
+                                 ) from None
+        await comm.close()
+
+    failed: list[BaseException] = []
+
+    def target() -> None:
+        try:
+            asyncio.run(probe())
+        except BaseException as err:
+            failed.append(err)
+
+    thread = threading.Thread(target=target, name="awes-cosim scheduler probe", daemon=True)
+    thread.start()
+    thread.join()
+    if failed:
+        raise failed[0]
+
+
 def _connect(scheduler: str, source: str = "") -> Client:
     """A Client of ``scheduler``; an unreachable one is a UsageError naming it (and the
     ``source`` it was read from) and the reason after CONNECT_TIMEOUT s (not Dask's 30 s and an
@@ -158,8 +213,12 @@ def _connect(scheduler: str, source: str = "") -> Client:
     from .simulation import UsageError
 
     try:
+        _handshake(scheduler)
         with dask.config.set({"distributed.comm.timeouts.connect": f"{CONNECT_TIMEOUT}s"}):
             return Client(scheduler)
+    except _NotAScheduler as err:
+        raise UsageError(f"cannot reach the Dask scheduler at {scheduler}{source}: {err}"
+                         ) from None
     except (OSError, ValueError) as err:  # refused, unknown host, no answer, bad address
         chain, e = [], err
         while e is not None and len(chain) < 20:  # refused, unknown host: the OS's own words

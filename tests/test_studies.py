@@ -304,6 +304,53 @@ def test_an_unreachable_scheduler_is_one_line_and_exit_code_2(built, tmp_path, m
         assert not (tmp_path / "c").exists(), command  # the cluster first, then --out
 
 
+@pytest.mark.parametrize("service, why", [
+    ("silent", r"no handshake within 12 s"),  # as a dashboard's HTTP server: waits for a request
+    ("http", r"it closed the connection|its reply: \w+"),  # answers, in its own protocol
+])
+def test_a_scheduler_address_where_another_service_listens_is_one_line(tmp_path, service, why):
+    """--scheduler at a port where something else accepts connections (the dashboard's 8787
+    for the scheduler's 8786): one line naming the address and what answered, exit code 2,
+    within the connect timeout and a little (the study waited for ever: Dask's connect does not
+    bound the handshake; or, given a reply, it read it as a frame length: MemoryError)."""
+    import socket
+    import threading
+
+    server = socket.create_server(("127.0.0.1", 0))
+    address = f"tcp://127.0.0.1:{server.getsockname()[1]}"
+    held = []
+
+    def serve() -> None:
+        with contextlib.suppress(OSError):
+            while True:
+                conn, _ = server.accept()
+                held.append(conn)
+                if service == "http":
+                    conn.recv(1024)
+                    conn.sendall(b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n")
+                    conn.close()
+
+    threading.Thread(target=serve, daemon=True).start()
+    try:
+        t0 = time.monotonic()
+        out = subprocess.run([sys.executable, "-m", "orchestrator.cli", "campaign", "--runs", "1",
+                              "--scheduler", address, "--out", str(tmp_path / "c")],
+                             capture_output=True, text=True, timeout=60)
+        elapsed = time.monotonic() - t0
+    finally:
+        server.close()
+        for conn in held:
+            conn.close()
+    assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
+    assert re.fullmatch(rf"awes-cosim: error: cannot reach the Dask scheduler at {address}: "
+                        rf"something accepts connections there but does not answer as a Dask "
+                        rf"scheduler \(({why}); the address is the one `dask scheduler` prints "
+                        r"as 'Scheduler at', not its dashboard's\)",
+                        out.stderr.strip()), out.stderr
+    assert elapsed < 30.0
+    assert not (tmp_path / "c").exists()
+
+
 def test_a_failed_task_is_a_row_and_is_recomputed_on_resume(tmp_path):
     """A task that raised gives a 'task failed' row; reading the table back for a resume drops
     it from campaign.csv (rewritten) and from the finished rows, keeping the others."""
