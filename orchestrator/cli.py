@@ -179,9 +179,11 @@ def _run(args: argparse.Namespace) -> int:
     if args.variant is not None and args.structure:  # also the default variant, named
         raise variant_with_file(args.variant, args.structure)
     opt = RunOptions(
-        structure=args.structure, variant=args.variant or DEFAULT_VARIANT,
+        structure=args.structure,  # an empty --variant or --order (a shell variable not set)
+        variant=DEFAULT_VARIANT if args.variant is None else args.variant,  # is refused
         stop_time=args.stop_time, step=args.step, algorithm=args.algorithm,
-        order=[n.strip() for n in args.order.split(",")] if args.order else None, wind=args.wind,
+        order=None if args.order is None else [n.strip() for n in args.order.split(",")],
+        wind=args.wind,
         turbulence=args.turbulence, seed=args.seed, fault=args.fault,
         fault_time=args.fault_time, fault_value_deg=args.fault_value,
         aftc=False if args.no_aftc else None, overrides=args.overrides, replace=args.replace,

@@ -118,6 +118,8 @@ def test_an_out_folder_that_cannot_be_written_is_one_line_before_any_work(built,
     (["--set", "controller.k_c=abc"], "--set controller.k_c=abc: 'abc' is not a valid Real"),
     (["--set", "pilot.k_c=1"], "--set pilot.k_c=1: no component 'pilot'"),
     (["--variant", "bogus"], "--variant bogus: no such variant"),
+    (["--variant", ""], "--variant : no such variant"),  # ran the default system, as unset
+    (["--order", ""], "--order : no component ''"),  # ran the structure's order, as unset
     (["--scenario", "missing.toml"], "missing.toml: cannot read scenario"),
     (["missing.ssp"], "missing.ssp: no such file"),
     (["--set", "controller.elevator_trim=-5m"], "unit 'm' cannot be converted to 'rad'"),
