@@ -710,4 +710,10 @@ def run_command(args: argparse.Namespace) -> int:
         print(f"without AFTC: max distance {fig('no_aftc_max_distance_m', 'm')}; lowest "
               f"altitude after the fault {fig('no_aftc_min_altitude_m', 'm', 'min')}")
     print(f"results in {args.out}/ (campaign.csv, campaign_summary.json, campaign.png)")
-    return 0 if summary["failed"] == 0 else 1
+    if summary["failed"]:  # exit code 1: say why, where a batch job's log shows it
+        first = summary["not_completed"][0]
+        print(f"awes-cosim: error: {summary['failed']} of {summary['rows']} rows did not "
+              f"complete (the first, run {first['run']}: {first['status']}); "
+              "campaign_summary.json lists them", file=sys.stderr)
+        return 1
+    return 0

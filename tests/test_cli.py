@@ -718,6 +718,20 @@ def test_a_stopped_campaign_keeps_its_rows_and_leaves_no_files(built, tmp_path):
     assert left == []
 
 
+def test_a_campaign_with_rows_that_did_not_complete_says_so_on_stderr(built, tmp_path):
+    """Exit code 1 when a row did not complete comes with one line saying how many and why
+    (the command exited 1 with nothing on stderr: a batch job's log said only '1 rows: 0
+    completed'). A fault after 40 s leaves no whole loop to compare before 45 s."""
+    out = cli("campaign", "--runs", "1", "--workers", "1", "--stop-time", "45",
+              "--fault-after", "40", "--out", str(tmp_path / "c"))
+    assert out.returncode == 1, out.stderr
+    assert re.fullmatch(r"awes-cosim: error: 1 of 1 rows did not complete \(the first, run 0: "
+                        r".+\); campaign_summary\.json lists them",
+                        out.stderr.strip().splitlines()[-1]), out.stderr
+    summary = json.loads((tmp_path / "c" / "campaign_summary.json").read_text())
+    assert summary["failed"] == 1 and summary["not_completed"][0]["run"] == 0
+
+
 def test_a_scenario_that_moves_the_rudder_after_the_fault_gets_a_note(built, tmp_path):
     """The README's stuck.toml without --fault none: the default fault at 35 s comes first and
     is what summary.json describes; a note on stderr says the scenario changes the rudder
