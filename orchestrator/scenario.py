@@ -184,7 +184,8 @@ class ScenarioRunner:
                 value = float(e.value)
                 if not math.isfinite(value):
                     raise ScenarioError(f"{where}: value {e.value!r} is not finite")
-                e.value = ssp.convert(value, e.unit, ssp.unit_of(v), units, where,
+                e.value = ssp.convert(value, e.unit,
+                                      self.master.structure.unit_of(e.component, v), units, where,
                                       self.master.structure.units_of(e.component))
             elif v.type == "Integer":
                 if isinstance(e.value, float) and not e.value.is_integer():

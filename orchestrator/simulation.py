@@ -343,9 +343,11 @@ def refuse_owned(overrides: list[str] | tuple[str, ...], owned: dict[str, str]) 
 
 
 def _typed(text: str, v: ScalarVariable, units: dict, where: str,
-           to_units: dict | None = None) -> float | int | bool | str:
+           to_units: dict | None = None, to_unit: str | None = None
+           ) -> float | int | bool | str:
     """Parse an override value for variable v; Real values may carry a unit suffix (one of
-    ``units``, converted to v's unit as its FMU defines it, ``to_units``)."""
+    ``units``, converted to v's unit, ``to_unit`` (default its FMU's), as its FMU defines it,
+    ``to_units``)."""
     try:
         if v.type == "Real":
             import re
@@ -354,7 +356,8 @@ def _typed(text: str, v: ScalarVariable, units: dict, where: str,
             if not m:
                 raise ValueError
             unit = m.group(2) or None
-            return ssp.convert(float(m.group(1)), unit, ssp.unit_of(v), units, where, to_units)
+            return ssp.convert(float(m.group(1)), unit, to_unit or ssp.unit_of(v), units, where,
+                               to_units)
         if v.type == "Integer":
             return int(text)
         if v.type == "Boolean":
@@ -416,7 +419,8 @@ def assemble_parameters(structure: ssp.SystemStructure, variables: dict[str, dic
             raise UsageError(f"{flag}: {comp}.{var} is connected (from {'.'.join(source)}) and "
                              "set by the master at every step; a scenario 'hold' event "
                              "overrides a connected input")
-        params[comp][var] = _typed(value, v, structure.units, flag, structure.units_of(comp))
+        params[comp][var] = _typed(value, v, structure.units, flag, structure.units_of(comp),
+                                   structure.unit_of(comp, v))
         where[comp, var] = flag
     for (comp, var), value in ((k, params[k[0]][k[1]]) for k in where):
         v = variables[comp].get(var) if comp in variables else None

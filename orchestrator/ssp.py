@@ -123,6 +123,10 @@ class Connection:
     offset: float
     line: int
     suppress_unit_conversion: bool = False
+    # the connectors' units (SSP 1.0: a connector's unit is its variable's; the FMU variable's
+    # own counts where the connector gives none, and is then the same unit or convertible)
+    start_unit: str | None = None
+    end_unit: str | None = None
 
 
 @dataclass
@@ -143,6 +147,14 @@ class SystemStructure:
     def units_of(self, component: str) -> dict[str, Unit]:
         """The units ``component``'s variables are in: its FMU's UnitDefinitions first."""
         return self.component_units.get(component, self.units)
+
+    def unit_of(self, component: str, v: ScalarVariable) -> str | None:
+        """The unit a component's variable is in: the FMU's (:func:`unit_of`), else the unit
+        of the component's connector for it (SSP 1.0: a connector without a unit has its
+        variable's, so one with a unit gives it to a variable the FMU declares none for)."""
+        k = self.components[component].connectors.get(v.name) if (
+            component in self.components) else None
+        return unit_of(v) or (k.unit if k is not None else None)
 
     def close(self) -> None:
         """Remove files extracted from an archive."""
@@ -490,11 +502,14 @@ def _structure(root: etree._Element, label: str, files: _Files,
                  if e in components else None for e, k in (start, end)]
         if kinds == ["input", "output"]:  # start and end name no direction: the data flows
             start, end = end, start       # from the output to the input (SSP 1.0, Connection)
+        start_unit, end_unit = (getattr(components[e].connectors.get(k), "unit", None)
+                                if e in components else None for e, k in (start, end))
         connections.append(Connection(start, end,
                                        float(lt.get("factor", 1.0)) if lt is not None else 1.0,
                                        float(lt.get("offset", 0.0)) if lt is not None else 0.0,
                                        c.sourceline,
-                                       c.get("suppressUnitConversion") in ("true", "1")))
+                                       c.get("suppressUnitConversion") in ("true", "1"),
+                                       start_unit, end_unit))
     exp = root.find("ssd:DefaultExperiment", NS)
     start_time, stop_time, master = 0.0, None, {}
     if exp is not None:
@@ -731,6 +746,8 @@ def check(structure: SystemStructure, descriptions: dict) -> None:
                                            f"{v.type}")
             if k.unit and unit_of(v):
                 convert(1.0, k.unit, unit_of(v), units, where, scoped[comp.name])
+            elif k.unit and k.unit not in units:  # the variable's unit: it must be defined
+                raise SystemStructureError(f"{where}: unit '{k.unit}' is not defined")
         for p in comp.parameters.values():
             where = f"{p.where}: parameter '{comp.name}.{p.name}'"
             v = fmu_vars.get(p.name)
@@ -748,9 +765,10 @@ def check(structure: SystemStructure, descriptions: dict) -> None:
             if p.type in ("Real", "Integer") and v.type == "Real":
                 # the unit conversion first, then the mapping's transformation, or the
                 # transformation alone with suppressUnitConversion (SSM, as on connections)
+                to_unit = structure.unit_of(comp.name, v)
                 x = float(p.value) if p.suppress_unit_conversion else convert(
-                    float(p.value), p.unit, unit_of(v), units, where, scoped[comp.name])
-                p.value, p.unit = p.factor * x + p.offset, unit_of(v)
+                    float(p.value), p.unit, to_unit, units, where, scoped[comp.name])
+                p.value, p.unit = p.factor * x + p.offset, to_unit
                 p.factor, p.offset, p.suppress_unit_conversion = 1.0, 0.0, False  # applied once
                 if not math.isfinite(p.value):
                     raise SystemStructureError(f"{where}: value is not finite")
@@ -779,7 +797,7 @@ def check(structure: SystemStructure, descriptions: dict) -> None:
         if src.type != "Real" and (c.factor, c.offset) != (1.0, 0.0):
             raise SystemStructureError(f"{where}: a linear transformation applies to Real "
                                        "connections only")
-        su, du = unit_of(src), unit_of(dst)
+        su, du = unit_of(src) or c.start_unit, unit_of(dst) or c.end_unit
         if su and du and not c.suppress_unit_conversion:
             convert(1.0, su, du, scoped[c.start[0]], where, scoped[c.end[0]])
         if c.end in drivers:
@@ -883,11 +901,12 @@ def out_of_range(v: ScalarVariable | None, value: object) -> str:
 def connection_factor(c: Connection, descriptions: dict, units: dict[str, Unit],
                       dst_units: dict[str, Unit] | None = None) -> tuple[float, float]:
     """Overall (factor, offset) of a connection, its transformation and unit conversion: the
-    output's unit read in ``units``, the input's in ``dst_units`` (default ``units``)."""
+    output's unit read in ``units``, the input's in ``dst_units`` (default ``units``); a
+    variable without a unit in its FMU is in its connector's unit, if that has one."""
     src = next(v for v in descriptions[c.start[0]].modelVariables if v.name == c.start[1])
     dst = next(v for v in descriptions[c.end[0]].modelVariables if v.name == c.end[1])
     f, o = c.factor, c.offset
-    su, du = unit_of(src), unit_of(dst)
+    su, du = unit_of(src) or c.start_unit, unit_of(dst) or c.end_unit
     a = units.get(su) if su else None
     b = (units if dst_units is None else dst_units).get(du) if du else None
     if a is not None and b is not None and a != b and not c.suppress_unit_conversion:

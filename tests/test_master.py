@@ -608,6 +608,30 @@ def test_declared_feedthrough_orders_the_sweep_and_a_true_loop_is_refused(lag_sy
             s.close()
 
 
+@pytest.fixture(scope="module")
+def unitless_system(tmp_path_factory) -> Path:
+    """unitless.ssd beside resources/gain.fmu, a plain pythonfmu FMU without units."""
+    from pythonfmu.builder import FmuBuilder
+
+    folder = tmp_path_factory.mktemp("unitless")
+    built = FmuBuilder.build_FMU(FIXTURES / "gain_fmu.py", dest=folder / "build")
+    (folder / "resources").mkdir()
+    shutil.move(built, folder / "resources" / "gain.fmu")
+    shutil.copy(FIXTURES / "unitless.ssd", folder / "unitless.ssd")
+    return folder / "unitless.ssd"
+
+
+def test_connector_units_convert_between_fmus_that_declare_none(unitless_system):
+    """SSP 1.0: a connector's unit is its variable's, the FMU's own only where the connector
+    gives none. FMUs without units joined by connectors in deg and rad, degC and K: 90 deg
+    arrives as pi/2 rad and 20 degC as 293.15 K, from initialization on; a parameter bound
+    in deg to a connector in rad, 180 deg, as pi."""
+    r = run(unitless_system, "gauss-seidel", 0.05, stop=0.1)
+    assert np.allclose(r["A.y"], 90.0) and np.allclose(r["C.y"], 20.0)
+    assert np.allclose(r["B.y"], math.pi / 2.0 + math.pi, rtol=1e-15)
+    assert np.allclose(r["D.y"], 293.15, rtol=1e-15)
+
+
 @pytest.mark.parametrize("algorithm, lag", [("gauss-seidel", 0), ("jacobi", 1)])
 def test_integer_and_boolean_connections_carry_their_values(discrete_system, algorithm, lag):
     """A counter's Integer and Boolean outputs reach the probe's inputs as the numbers they are
