@@ -40,6 +40,7 @@ NS = {
     "ssm": "http://ssp-standard.org/SSP1/SystemStructureParameterMapping",
 }
 PARAMETER_MAPPING = "application/x-ssp-parameter-mapping"
+PARAMETER_SET = "application/x-ssp-parameter-set"
 MASTER_ANNOTATION = "org.awes-cosim.master"
 TYPES = ("Real", "Integer", "Boolean", "String")
 _BASE = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
@@ -234,10 +235,16 @@ def uri_path(ref: str, context: str = "") -> str:
     from urllib.parse import unquote, urlsplit
 
     parts = urlsplit(ref)
-    if parts.scheme == "file":
-        return unquote(parts.path)
     if len(parts.scheme) == 1:  # a Windows drive ('C:/models/a.fmu'), not a scheme
         return ref
+    if parts.fragment or parts.query:  # in SSP 1.0 a fragment selects an SSD of an .ssp or a
+        # system of this .ssd, which this reader does not run; a file has no query
+        what = f"fragment '#{parts.fragment}'" if parts.fragment else f"query '?{parts.query}'"
+        raise SystemStructureError(f"{context + ': ' if context else ''}source '{ref}': a "
+                                   f"{what} is not supported (a file's relative path or "
+                                   "file: URI is)")
+    if parts.scheme == "file":
+        return unquote(parts.path)
     if parts.scheme:
         raise SystemStructureError(f"{context + ': ' if context else ''}source '{ref}': "
                                    f"{parts.scheme}: URIs are not supported (relative and "
@@ -449,6 +456,11 @@ def _structure(root: etree._Element, label: str, files: _Files,
     system = root.find("ssd:System", NS)
     if system.find("ssd:Elements/ssd:System", NS) is not None:
         raise SystemStructureError(f"{label}: nested systems are not supported")
+    ref = system.find("ssd:Elements/ssd:SignalDictionaryReference", NS)
+    if ref is not None:
+        raise SystemStructureError(f"{label}:{ref.sourceline}: signal dictionary reference "
+                                   f"'{ref.get('name')}': signal dictionaries are not supported "
+                                   "(connect the components' connectors directly)")
     components: dict[str, Component] = {}
     for c in system.findall("ssd:Elements/ssd:Component", NS):
         name = c.get("name")
@@ -459,6 +471,10 @@ def _structure(root: etree._Element, label: str, files: _Files,
             raise SystemStructureError(f"{label}:{c.sourceline}: component '{name}': type "
                                        f"'{ctype}' is not supported (FMUs only)")
         ctx = f"{label}:{c.sourceline}: component '{name}'"
+        if c.get("implementation", "any") == "ModelExchange":
+            raise SystemStructureError(f"{ctx}: implementation 'ModelExchange' is not "
+                                       "supported (this master runs FMI 2.0 co-simulation "
+                                       "FMUs: CoSimulation or any)")
         if name in replacements:
             fmu = replacements[name]
             comp = Component(name, str(fmu), fmu, c.sourceline)
@@ -651,6 +667,10 @@ def _bindings(element: etree._Element, label: str, files: _Files,
         found: list[Parameter] = []
         src = b.get("source")
         _resolved_against_the_ssd(b, f"{label}:{b.sourceline}: parameter binding")
+        kind = b.get("type", PARAMETER_SET)
+        if kind != PARAMETER_SET:
+            raise SystemStructureError(f"{label}:{b.sourceline}: parameter binding: type "
+                                       f"'{kind}' is not supported ({PARAMETER_SET} is)")
         if src:
             ref_label = files.label(src)
             root = _parse(files.read(src, f"{label}:{b.sourceline}"), ref_label,

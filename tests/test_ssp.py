@@ -184,6 +184,42 @@ def test_a_source_resolved_against_the_component_is_refused(tmp_path, built):
         _check(path)
 
 
+WINCH = '<ssd:Component name="winch" source="resources/winch.fmu"'
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda t: t.replace(WINCH, WINCH + ' implementation="ModelExchange"'),
+     r"SystemStructure\.ssd:\d+: component 'winch': implementation 'ModelExchange' is not "
+     r"supported"),
+    (lambda t: t.replace(WINCH, WINCH.replace('.fmu"', '.fmu#VariantB.ssd"')),
+     r"SystemStructure\.ssd:\d+: component 'winch': source 'resources/winch\.fmu#VariantB\.ssd'"
+     r": a fragment '#VariantB\.ssd' is not supported"),
+    (lambda t: t.replace(WINCH, WINCH.replace("resources/winch.fmu", "#other-system")),
+     r"component 'winch': source '#other-system': a fragment '#other-system' is not supported"),
+    (lambda t: t.replace("<ssd:Elements>", '<ssd:Elements><ssd:SignalDictionaryReference '
+                         'name="bus" dictionary="signals"/>', 1),
+     r"SystemStructure\.ssd:\d+: signal dictionary reference 'bus': signal dictionaries are not "
+     r"supported"),
+    (lambda t: t.replace('<ssd:ParameterBinding source="parameters/winch.ssv"/>',
+                         '<ssd:ParameterBinding type="text/csv" '
+                         'source="parameters/winch.ssv"/>'),
+     r"SystemStructure\.ssd:\d+: parameter binding: type 'text/csv' is not supported "
+     r"\(application/x-ssp-parameter-set is\)"),
+])
+def test_what_the_reader_does_not_support_is_one_line_not_ignored(tmp_path, built, edit,
+                                                                   message):
+    """SSP 1.0 elements and attributes this reader does not run are refused, naming them: a
+    component that must be run as Model Exchange, a source's fragment (an SSD of an .ssp or a
+    system of this .ssd), a signal dictionary reference, a parameter source of another type;
+    each was read as if it were not there (the FMU's co-simulation, the FMU without its
+    fragment, no element, the file as an .ssv)."""
+    path = _mutated(tmp_path, edit)
+    with pytest.raises(ssp.SystemStructureError) as err:
+        _check(path)
+    assert "\n" not in str(err.value)
+    assert re.search(message, str(err.value)), str(err.value)
+
+
 def test_a_bad_parameter_value_names_its_file_and_line(tmp_path, built):
     """A value that is not a number is reported with the .ssv file and line."""
     path = _mutated(tmp_path, lambda t: t)
