@@ -574,6 +574,9 @@ class Master:
                                     np.array([e[2] for e in entries]),
                                     np.array([e[3] for e in entries]),
                                     np.full(k, np.nan), np.full(k, np.nan))
+        fed = {int(i) for r in self.routes.values() for i in r.source}  # outputs passed on
+        self._fed = {n: np.array(sorted(i for i in fed if self.slices[n].start <= i
+                                        < self.slices[n].stop), dtype=int) for n in self.order}
         self.n_steps = options.n_steps
         self._uniform = options.uniform  # every step h, the last one too (see step)
         self.k = 0
@@ -606,6 +609,19 @@ class Master:
         s = self.slaves[name]
         s.get_outputs()
         self.values[self.slices[name]] = s.out_values
+
+    def _check_passed_on(self, name: str, t: float) -> None:
+        """A SimulationError if an output of ``name`` that the master passes to an input is
+        NaN or infinite: it would spread through the system one FMU per step while the run
+        went on (an FMU's NaN is no failed call in FMI), so the run fails where it started."""
+        idx = self._fed[name]
+        bad = idx[~np.isfinite(self.values[idx])]
+        if len(bad):
+            i = int(bad[0])
+            to = [f"{n}.{self.slaves[n].inputs[j]}" for n, r in self.routes.items()
+                  for j in np.flatnonzero(r.source == i)]
+            raise SimulationError(f"{self.columns[i]} is {self.values[i]} at t = {t:.3f} s, "
+                                  f"an output passed to {', '.join(to)}")
 
     def _call(self, name: str, what: str, fn: Callable[..., _T], *args: object) -> _T:
         s = self.slaves[name]
@@ -696,6 +712,8 @@ class Master:
             self.slaves[n].initialized = True
         for n in self.order:
             self._call(n, "outputs", self._collect, n)
+        for n in self.order:  # NaN while the fixed point is sought, not once it is found
+            self._check_passed_on(n, self.time)
         return sweep
 
     def step(self) -> None:
@@ -712,6 +730,7 @@ class Master:
                 self._call(n, "fmi2SetReal", self._feed, n)
                 self._call(n, "doStep", s.do_step, t, h, final)
                 self._call(n, "fmi2GetReal", self._collect, n)
+                self._check_passed_on(n, end)  # before the next FMU takes it
         else:
             for n in self.order:
                 self._call(n, "fmi2SetReal", self._feed, n)
@@ -719,6 +738,7 @@ class Master:
                 self._call(n, "doStep", self.slaves[n].do_step, t, h, final)
             for n in self.order:
                 self._call(n, "fmi2GetReal", self._collect, n)
+                self._check_passed_on(n, end)
         self.k += 1
         self.time = end
 

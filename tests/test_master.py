@@ -991,3 +991,23 @@ def test_a_watchdog_firing_as_the_run_closes_still_closes_every_fmu(lag_system, 
     assert r.summary["status"] == "completed"
     rows = np.genfromtxt(tmp_path / "r" / "results.csv", delimiter=",", names=True)
     assert rows["time"][-1] == pytest.approx(1.0)
+
+
+def test_an_output_passed_on_as_nan_or_inf_fails_the_run_where_it_started(lag_system, tmp_path):
+    """A's lag made unstable and uncoupled (a = -1000 1/s, k = 0: y = e^(100 n) after n steps
+    of 0.1 s from x0 = 1) overflows to inf in its doStep ending at 0.8 s (e^800 > 1.8e308).
+    FMI has no status for it, so without a check the inf reaches B the step after and the run
+    "completes" with inf and NaN columns. The run fails there, naming the output, the time and
+    the input it feeds, with its results up to the step before, all finite. Each algorithm
+    checks it."""
+    for algorithm in ("jacobi", "gauss-seidel"):
+        out = tmp_path / algorithm
+        r = simulate(structure=str(lag_system), fault="none", stop_time=3.0, step=0.1,
+                     algorithm=algorithm, overrides=["A.a=-1000", "A.k=0", "A.x0=1"], plots=False,
+                     progress=False, out_dir=str(out))
+        assert r.summary["status"] == "failed", algorithm
+        assert r.summary["error"] == "A.y is inf at t = 0.800 s, an output passed to B.u"
+        rows = np.genfromtxt(out / "results.csv", delimiter=",", names=True)
+        assert rows["time"][-1] == pytest.approx(0.7)
+        assert np.isfinite(rows["Ay"]).all()
+        assert rows["Ay"][-1] == pytest.approx(math.exp(700.0))
