@@ -392,10 +392,13 @@ class RotorSet:
         thrust, torque = [], []
         for om, t, v_i, (vx, vy, vz) in zip(omegas, t_tab.tolist(), vi_tab.tolist(),
                                            v_p.tolist(), strict=True):
-            # a stopped rotor gives neither thrust nor torque (the paper's traction flight);
-            # as Omega -> 0+ in edgewise flow, T and v_i fall with Omega and eq (5)'s P / Omega
-            # tends to a finite torque, the windmilling rotor's starting torque (about -14 N m
-            # at 40 m/s), which a motor holding the rotor passes to the airframe
+            # a stopped rotor gives neither thrust nor torque (the paper's traction flight).
+            # Below the tables' first speed (8.7 rad/s) T and v_i are interpolated towards the
+            # stopped node's T = v_i = 0, so eq (5)'s P / Omega stays finite there (about
+            # -14 N m at 40 m/s, alpha 8 deg). Eqs (2)-(4) themselves keep T finite as
+            # Omega -> 0+ in edgewise flow (eq (4)'s edgewise term has no Omega), and P / Omega
+            # grows as 1 / Omega. The rotors run at 0 or from Omega_min (105 rad/s) on, so only
+            # the first RK4 stage of a spin-up can fall in that range
             spinning = om > 0.0
             thrust.append(t if spinning else 0.0)
             torque.append(rotor_torque(t, v_i, vx, vy, vz, om, rho, prm) if spinning else 0.0)
