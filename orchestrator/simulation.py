@@ -746,7 +746,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         for name in RUN_PLOTS:  # an earlier run's plots in this folder are not this run's
             (out_dir / name).unlink(missing_ok=True)
         if opt.plots and len(result.results) > 1 and "loops_completed" in summary:
-            plot_run(result.results, summary, out_dir,
+            plot_run(si_results(result.results, master), summary, out_dir,
                      reference.results if reference is not None else None)
     result.out_dir = out_dir
     return result
@@ -906,6 +906,7 @@ class _Run:
                branched_from: float | None = None) -> RunResult:
         """The run's RunResult: its record and summary (nothing written)."""
         res = recorder.result()
+        si = si_results(res, self.master)  # the summary is in SI units, the results not
         wall = time.perf_counter() - wall0 if wall is None else wall
         sim_time = (float(res["time"][-1]) if len(res) else self.mopt.start_time) \
             - self.mopt.start_time
@@ -933,7 +934,7 @@ class _Run:
             "step_s": self.mopt.step,
             "order": self.master.order,
             "ended_by": self.master.ended_by,
-            "ground_contact_time_s": _ground_contact(res),
+            "ground_contact_time_s": _ground_contact(si),
             "scenario": [{"time_s": t, "variable": e.target, "action": e.action,
                           "value": e.value} for t, e in runner.applied],
             "options": {k: v for k, v in asdict(opt).items() if v not in (None, [], ())},
@@ -945,12 +946,12 @@ class _Run:
         if branched_from is not None:
             summary["branched_from_s"] = branched_from
         summary.update(summarize(
-            res, radius=float(_param(params, "controller", "radius", slaves, math.nan)),
+            si, radius=float(_param(params, "controller", "radius", slaves, math.nan)),
             h_min=float(_param(params, "controller", "h_min", slaves, math.nan)),
             force_ref=float(_param(params, "controller", "force_ref", slaves, math.nan)),
             fault=fault, armed_from=summary["detector_armed_s"]))
         if reference is not None:
-            summary.update(reference_distances(res, reference, fault))
+            summary.update(reference_distances(si, reference, fault))
         summary["provenance"] = provenance(self.master, params)
         return RunResult(res, summary, None, params, options=opt)
 
@@ -1016,6 +1017,29 @@ def provenance(master: Master, params: dict) -> dict:
                            for v in md.modelVariables if v.causality == "parameter"}}
     return {"awes-cosim": __version__, **environment(), "platform": platform.platform(),
             "components": components}
+
+
+def si_results(res: np.ndarray, master: Master) -> np.ndarray:
+    """``res`` with every Real output column in SI units, for the summary and the plots,
+    which read them so. The results themselves (results.csv) are in each FMU's units, which an
+    FMU from elsewhere may declare otherwise (speeds in km/h): the master converts them on the
+    connections, so such a system flies as the project's, and its figures must read alike."""
+    convert = {}
+    for name, slave in master.slaves.items():
+        units = master.structure.units_of(name)
+        for v in slave.md.modelVariables:
+            column = f"{name}.{v.name}"
+            if v.causality != "output" or v.type != "Real" or column not in res.dtype.names:
+                continue
+            unit = units.get(master.structure.unit_of(name, v) or "")
+            if unit is not None and (unit.factor, unit.offset) != (1.0, 0.0):
+                convert[column] = unit
+    if not convert:
+        return res
+    out = res.copy()
+    for column, unit in convert.items():
+        out[column] = unit.factor * res[column] + unit.offset
+    return out
 
 
 def _ground_contact(res: np.ndarray) -> float | None:

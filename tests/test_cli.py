@@ -302,6 +302,41 @@ def test_an_fmu_that_cannot_vary_its_step_gets_no_shorter_last_step(edited_fmu, 
         assert not (tmp_path / "r").exists()
 
 
+def test_a_replacement_in_other_units_gives_the_summary_in_si_units(built, tmp_path):
+    """A winch that speaks km/h (speed_ref and speed in km/h, reeled_out in a unit of 1/3.6 m,
+    its own UnitDefinitions; the code the project's): the master converts on the connections,
+    so the system flies as with the built winch, and summary.json, which is in SI units, gives
+    the same reel-out speed and power, while results.csv keeps the FMU's own km/h."""
+    import zipfile
+
+    kmh = tmp_path / "winch_kmh.fmu"
+    with zipfile.ZipFile(built["fmu:winch"]) as src, zipfile.ZipFile(kmh, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item).decode("latin-1")
+            if item.filename == "modelDescription.xml":
+                data = data.replace("<UnitDefinitions>", (
+                    '<UnitDefinitions><Unit name="km/h"><BaseUnit m="1" s="-1" '
+                    'factor="0.2777777777777778"/></Unit><Unit name="m/3.6"><BaseUnit m="1" '
+                    'factor="0.2777777777777778"/></Unit>'))
+                for name, unit in (("speed_ref", "km/h"), ("speed", "km/h"),
+                                   ("reeled_out", "m/3.6")):
+                    data, n = re.subn(rf'(<ScalarVariable name="{name}"[^>]*>\s*<Real[^>]*?)'
+                                      r'unit="m(/s)?"', rf'\1unit="{unit}"', data)
+                    assert n == 1, name
+            dst.writestr(item, data.encode("latin-1"))
+    runs = {}
+    for name, replace in (("built", []), ("kmh", [f"winch={kmh}"])):
+        runs[name] = simulate(stop_time=25.0, fault="none", replace=replace, plots=False,
+                              progress=False, out_dir=str(tmp_path / name))
+    built_run, kmh_run = runs["built"], runs["kmh"]
+    assert kmh_run.summary["status"] == "completed"
+    assert np.allclose(kmh_run.results["winch.speed"], 3.6 * built_run.results["winch.speed"],
+                       atol=1e-6)  # the results are the FMU's, in km/h
+    for key in ("mean_reel_out_speed_mps", "mean_mechanical_power_W",
+                "mean_ground_tether_force_N"):
+        assert kmh_run.summary[key] == pytest.approx(built_run.summary[key], rel=1e-6), key
+
+
 @pytest.mark.parametrize("item, message", [
     ("pilot={fmu}", "--replace pilot={fmu}: no component 'pilot'"),
     ("tether={fmu}", "connector 'tether.aircraft_x': no such variable in {fmu}"),
