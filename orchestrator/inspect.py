@@ -76,16 +76,16 @@ def inspect_path(path: Path) -> str:
                        f"({n_in} input{'s' * (n_in != 1)}, {n_out} output{'s' * (n_out != 1)})")
         out += ["", "connections:"]
         for c in s.connections:
-            unit = next((ssp.unit_of(v) for v in mds[c.start[0]].modelVariables
-                         if v.name == c.start[1]), None) or ""
+            unit = next((s.unit_of(c.start[0], v) for v in mds[c.start[0]].modelVariables
+                         if v.name == c.start[1]), None) or ""  # a connector's, if the FMU's none
             scaled = "" if (c.factor, c.offset) == (1.0, 0.0) else (
                 f"  (x {c.factor:g} {'+' if c.offset >= 0 else '-'} {abs(c.offset):g})")
             if c.suppress_unit_conversion:
                 scaled += "  (no unit conversion)"
             out.append(f"  {'.'.join(c.start):28s} -> {'.'.join(c.end):30s} {unit}{scaled}")
-        out += ["", "parameters (SI units of the FMUs; origin):"]
+        out += ["", "parameters (in the units of the FMUs or of their connectors; origin):"]
         for name, c in s.components.items():
-            units = {v.name: ssp.unit_of(v) for v in mds[name].modelVariables}
+            units = {v.name: s.unit_of(name, v) for v in mds[name].modelVariables}
             for p in c.parameters.values():
                 value = f"{p.value:.10g}" if isinstance(p.value, float) else str(p.value)
                 out.append(f"  {name + '.' + p.name:36s} = {value:16s} "

@@ -662,6 +662,27 @@ def test_inspect_counts_each_components_inputs_and_outputs(built):
     assert rows["wind"].endswith("(0 inputs, 3 outputs)"), rows["wind"]
 
 
+def test_inspect_gives_the_connectors_unit_to_a_variable_without_one(tmp_path):
+    """FMUs without units (gain.fmu) in unitless.ssd, whose connectors give them: inspect lists
+    the connection A.y -> B.u in A.y's deg and B.b, bound as 180 deg to a connector in rad, as
+    3.14159 rad, the units the master converts with, not as bare numbers."""
+    import shutil
+
+    from pythonfmu.builder import FmuBuilder
+
+    from orchestrator.inspect import inspect_path
+
+    fixtures = Path(__file__).parent / "fixtures"
+    built = FmuBuilder.build_FMU(fixtures / "gain_fmu.py", dest=tmp_path / "build")
+    (tmp_path / "resources").mkdir()
+    shutil.move(built, tmp_path / "resources" / "gain.fmu")
+    shutil.copy(fixtures / "unitless.ssd", tmp_path / "unitless.ssd")
+    text = inspect_path(tmp_path / "unitless.ssd")
+    assert re.search(r"^  A\.y +-> B\.u +deg$", text, re.M), text
+    assert re.search(r"^  C\.y +-> D\.u +degC$", text, re.M), text
+    assert re.search(r"^  B\.b += 3\.141592654 +rad ", text, re.M), text
+
+
 class _Interrupt(Observer):
     def update(self, t, values):
         if t >= 1.0:
