@@ -34,12 +34,14 @@ import numpy as np
 from .cli import add_cluster_options, add_study_options, add_timeout_option, positive
 from .parallel import (
     ClusterError,
+    ClusterLost,
     EnvironmentMismatch,
     SystemRef,
     check_environment,
     dask_client,
     environment,
     environment_difference,
+    finished,
     run_one,
     share_system,
     system_archive,
@@ -381,31 +383,36 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                 writer.writeheader()
                 f.flush()
             if todo:
-                from dask.distributed import as_completed
-
                 shared = share_system(client, archive)  # on every worker, late ones too
                 choices = {i: draw(seed, i, wind_min, wind_max, fault_value_max) for i in todo}
                 futures = {client.submit(pair_task, shared, i, choices[i], stop_time,
                                          fault_after, no_aftc_too, overrides, environment(),
                                          timeout, pure=False): i
                            for i in todo}
-                for fut in as_completed(futures):
-                    run = futures.pop(fut)  # a finished row's result is not kept on the cluster
-                    if fut.status == "error" and isinstance(fut.exception(),
-                                                            EnvironmentMismatch):
-                        raise ClusterError(str(fut.exception()))  # or it fails every row it gets
-                    row = task_row(fut, run, choices[run])
-                    if row.get("fault_time_s") is not None:
-                        given = shlex.join(system + [f"--set={o}" for o in overrides])
-                        row["replay_reference"], row["replay_fault"] = replay_commands(
-                            row, stop_time, str(out), given)
-                        if no_aftc_too:
-                            row["replay_no_aftc"] = replay_commands(
-                                row, stop_time, str(out), given, aftc_on=False)[1]
-                    writer.writerow({k: _cell(row.get(k)) for k in FIELDS})
-                    f.flush()
-                    done[row["run"]] = {k: _cell(row.get(k)) for k in FIELDS}
-                    bar.step()
+                try:
+                    for fut in finished(client, futures):
+                        run = futures.pop(fut)  # a finished row's result is not kept on the cluster
+                        if fut.status == "error" and isinstance(fut.exception(),
+                                                                EnvironmentMismatch):
+                            # or it fails every row it gets
+                            raise ClusterError(str(fut.exception()))
+                        row = task_row(fut, run, choices[run])
+                        if row.get("fault_time_s") is not None:
+                            given = shlex.join(system + [f"--set={o}" for o in overrides])
+                            row["replay_reference"], row["replay_fault"] = replay_commands(
+                                row, stop_time, str(out), given)
+                            if no_aftc_too:
+                                row["replay_no_aftc"] = replay_commands(
+                                    row, stop_time, str(out), given, aftc_on=False)[1]
+                        writer.writerow({k: _cell(row.get(k)) for k in FIELDS})
+                        f.flush()
+                        done[row["run"]] = {k: _cell(row.get(k)) for k in FIELDS}
+                        bar.step()
+                except ClusterLost as err:  # the rows so far are in the table: say so
+                    have = sum(i < runs for i in done)
+                    raise ClusterLost(f"{err}; {have} of {runs} rows done in {table}: the same "
+                                      "command resumes the campaign on a cluster with workers"
+                                      ) from None
         bar.close()
         rows = [done[i] for i in sorted(done)]  # what campaign.csv holds, also beyond --runs
         plot_campaign(rows, out, no_aftc_too, (wind_min, wind_max), fault_value_max)

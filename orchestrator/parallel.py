@@ -31,21 +31,28 @@ import numpy as np
 from .scratch import mkdtemp
 
 if TYPE_CHECKING:
-    from collections.abc import Iterator
+    from collections.abc import Iterable, Iterator
 
-    from distributed import Client
+    from distributed import Client, Future
 
     from .simulation import Branches, RunResult
 
 _MATERIALIZED: dict[str, str] = {}
 _SHARED: dict[int, list[str]] = {}  # id(client) -> the worker plugins share_system registered
+_START: dict[int, str] = {}  # id(client) -> how to start a worker of its remote scheduler
 WORKER_TIMEOUT = 120.0  # s a scheduler without workers is given before the study gives up
 CONNECT_TIMEOUT = 10.0  # s given to reach a --scheduler before the study gives up
 FILE_TIMEOUT = 120.0  # s a --scheduler-file is waited for (a scheduler starting in the same job)
+WATCH_INTERVAL = 2.0  # s between two looks at a remote cluster's workers while tasks run
 
 
 class ClusterError(RuntimeError):
     """The Dask cluster cannot run the study (no workers, say), stated in one line."""
+
+
+class ClusterLost(ClusterError):  # noqa: N818 - what happened to the cluster
+    """The study's cluster went away while its tasks ran (:func:`finished`): every worker, for
+    WORKER_TIMEOUT s."""
 
 
 class EnvironmentMismatch(ClusterError):  # noqa: N818 - a ClusterError, named for what it is
@@ -272,8 +279,10 @@ def dask_client(workers: int = 2, scheduler: str | None = None,
                 print(f"awes-cosim: note: the workers of {scheduler} run up to {threads} threads "
                       "each; these FMUs run Python code under the GIL, so one thread per process "
                       "(dask worker --nthreads 1) is faster", file=sys.stderr)
+            _START[id(client)] = start
             yield client
         finally:
+            _START.pop(id(client), None)
             _unshare(client)
             client.close()
         return
@@ -298,6 +307,54 @@ def dask_client(workers: int = 2, scheduler: str | None = None,
         _unshare(client)
         client.close()
         cluster.close()
+
+
+def finished(client: Client, futures: Iterable[Future]) -> Iterator[Future]:
+    """``futures`` as they finish (Dask's ``as_completed``), the cluster of a remote scheduler
+    watched meanwhile, where Dask says nothing: a worker that leaves (a killed job, a lost node)
+    is a note on stderr, as Dask runs its tasks again on the others; with no worker left, the
+    note says the study waits WORKER_TIMEOUT s for one, then ClusterLost saying how to start
+    one (Dask would wait for ever)."""
+    from dask.distributed import as_completed
+
+    pending = as_completed(futures)
+    remote = client.cluster is None  # a LocalCluster's nannies restart its workers
+    address = client.scheduler.address
+    start = _START.get(id(client), f"dask worker {address} --nthreads 1")
+    workers: set[str] | None = None
+    alone_since: float | None = None
+    look = time.monotonic()
+    while not pending.is_empty():
+        if pending.has_ready():
+            yield from pending.next_batch(block=False)
+            continue
+        now = time.monotonic()
+        if remote and now >= look:
+            look = now + WATCH_INTERVAL
+            try:
+                current = set(client.nthreads(callback_timeout=WATCH_INTERVAL))
+            except Exception:  # the scheduler is away, for now
+                current = workers
+            if workers is not None and current is not None:
+                for gone in sorted(workers - current):
+                    if current:
+                        print(f"awes-cosim: worker {gone} left {address}; Dask runs its tasks "
+                              f"again on the {len(current)} still connected", file=sys.stderr)
+                    else:
+                        print(f"awes-cosim: worker {gone} left {address} and no worker is "
+                              f"connected now; waiting {WORKER_TIMEOUT:g} s for one (start "
+                              f"some with: {start})", file=sys.stderr)
+                joined = sorted(current - workers)
+                if joined and alone_since is not None:
+                    print(f"awes-cosim: worker {joined[0]} connected to {address}; going on",
+                          file=sys.stderr)
+            if current is not None:
+                workers = current
+                alone_since = None if current else now if alone_since is None else alone_since
+            if alone_since is not None and now - alone_since > WORKER_TIMEOUT:
+                raise ClusterLost(f"{address}: no worker connected for {WORKER_TIMEOUT:g} s "
+                                  f"(start some with: {start})")
+        time.sleep(0.05)
 
 
 def _unshare(client: Client) -> None:

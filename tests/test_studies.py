@@ -126,6 +126,115 @@ def dask_cluster_processes(tmp_path):
             proc.wait(timeout=30)
 
 
+@contextlib.contextmanager
+def dask_nodes(tmp_path, workers: int):
+    """A `dask scheduler` (with a scheduler file) and ``workers`` `dask worker --no-nanny`
+    processes, each started in a folder of its own with its own TMPDIR, as nodes without a
+    shared file system: killing one (kill -9) is a node lost. Yields the file and the
+    processes, the scheduler first."""
+    file = tmp_path / "scheduler.json"
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
+                               "--scheduler-file", str(file), "--port", "0",
+                               "--dashboard-address", ":0"], env=env, cwd=tmp_path,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        deadline = time.monotonic() + 60
+        while not file.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        for n in range(workers):
+            node = tmp_path / f"node{n}"
+            (node / "tmp").mkdir(parents=True)
+            procs.append(subprocess.Popen(
+                [sys.executable, "-m", "distributed.cli.dask_worker", "--scheduler-file",
+                 str(file), "--nthreads", "1", "--no-nanny", "--no-dashboard"],
+                env={**env, "TMPDIR": str(node / "tmp")}, cwd=node,
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from dask.distributed import Client
+
+        with Client(json.loads(file.read_text())["address"], timeout=30) as client:
+            client.wait_for_workers(workers, timeout=60)  # all there before the study starts
+        yield file, procs
+    finally:
+        for proc in reversed(procs):
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait(timeout=30)
+
+
+def _in_thread(fn, *args, **kwargs):
+    """Run ``fn`` in a daemon thread (a hang is then a failed join, not a hung test run);
+    returns the thread and a dict that gets its "value" or "error"."""
+    import threading
+
+    box: dict = {}
+
+    def target() -> None:
+        try:
+            box["value"] = fn(*args, **kwargs)
+        except BaseException as err:  # handed to the test
+            box["error"] = err
+
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    return thread, box
+
+
+def _rows_in(table: Path, n: int, limit: float = 240.0) -> None:
+    """Wait until ``table`` holds ``n`` rows besides its header (``n`` 0: until it exists)."""
+    deadline = time.monotonic() + limit
+    while time.monotonic() < deadline:
+        if table.exists() and table.read_text().count("\n") > n:
+            return
+        time.sleep(0.2)
+    raise AssertionError(f"{table}: not {n} rows within {limit:g} s")
+
+
+def test_lost_workers_are_said_and_a_campaign_without_any_stops_keeping_its_rows(
+        built, tmp_path, monkeypatch, capsys):
+    """Two `dask worker` nodes, one killed (kill -9) in the middle of the rows: Dask runs its
+    row again on the other, and the campaign says the worker left; then the last one killed:
+    the campaign said nothing and waited for ever (Dask holds the tasks for a worker that
+    never comes). Now it says no worker is connected, and after WORKER_TIMEOUT s stops with
+    one line (ClusterError, exit code 1) saying how many rows it kept; the table holds the
+    finished row, and a resume computes only the other."""
+    from orchestrator import parallel
+    from orchestrator.cli import classify
+
+    monkeypatch.setattr(parallel, "WORKER_TIMEOUT", 5.0)
+    out = tmp_path / "c"
+    kw = {"seed": 7, "stop_time": 40.0, "fault_after": 20.0, "progress": False,
+          "log": lambda _: None}
+    with dask_nodes(tmp_path, workers=2) as (file, procs):
+        thread, box = _in_thread(run_campaign, out, 2, scheduler_file=str(file), **kw)
+        _rows_in(out / "campaign.csv", 0)  # the rows are submitted: both workers run one
+        time.sleep(4.0)
+        procs[1].kill()
+        _rows_in(out / "campaign.csv", 1)  # the other worker's first row
+        procs[2].kill()
+        thread.join(timeout=120)
+        assert not thread.is_alive(), "the campaign waits for ever without workers"
+    err = capsys.readouterr().err
+    assert re.search(r"worker tcp://\S+ left tcp://\S+; Dask runs its tasks again on the 1 "
+                     "still connected", err), err
+    assert "and no worker is connected now; waiting 5 s for one" in err, err
+    error = box.get("error")
+    assert isinstance(error, parallel.ClusterError), box
+    assert re.fullmatch(r"tcp://\S+: no worker connected for 5 s \(start some with: dask "
+                        rf"worker --scheduler-file {re.escape(str(file))} --nthreads 1\); 1 of "
+                        rf"2 rows done in {re.escape(str(out / 'campaign.csv'))}: the same "
+                        "command resumes the campaign on a cluster with workers",
+                        str(error)), str(error)
+    assert classify(error)[0] == 1
+    with (out / "campaign.csv").open() as f:
+        kept = list(csv.DictReader(f))
+    assert len(kept) == 1 and kept[0]["status"] == "completed", kept
+    logs: list[str] = []
+    rows = run_campaign(out, 2, workers=1, **{**kw, "log": logs.append})
+    assert logs[0].startswith("resuming: 1 of 2 rows done")
+    assert [r["run"] for r in rows] == ["0", "1"] and rows[int(kept[0]["run"])] == kept[0]
+
+
 @pytest.fixture(scope="module")
 def campaign(built, tmp_path_factory):
     """Two rows on a LocalCluster, then resumed to three on a scheduler given by the scheduler
@@ -410,8 +519,6 @@ def test_a_resumed_campaign_computes_the_missing_rows_as_an_uninterrupted_one(
     0, 2 and 3 only (not row 1, which it has), each from its own draw, and its table holds
     the rows of a campaign of four computed at once (here on a stand-in cluster whose tasks
     finish last first, and rows made from their draws)."""
-    import dask.distributed
-
     from orchestrator import campaign
 
     computed: list[int] = []
@@ -430,7 +537,7 @@ def test_a_resumed_campaign_computes_the_missing_rows_as_an_uninterrupted_one(
     monkeypatch.setattr(campaign, "content_digest", lambda _: "digest")
     monkeypatch.setattr(campaign, "share_system", lambda client, archive: archive)
     monkeypatch.setattr(campaign, "dask_client", lambda *_: contextlib.nullcontext(_Client()))
-    monkeypatch.setattr(dask.distributed, "as_completed", lambda futures: list(futures)[::-1])
+    monkeypatch.setattr(campaign, "finished", lambda client, futures: list(futures)[::-1])
 
     def table(out: Path) -> list[dict]:
         with (out / "campaign.csv").open() as f:
