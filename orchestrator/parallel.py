@@ -51,8 +51,8 @@ class ClusterError(RuntimeError):
 
 
 class ClusterLost(ClusterError):  # noqa: N818 - what happened to the cluster
-    """The study's cluster went away while its tasks ran (:func:`finished`): every worker, for
-    WORKER_TIMEOUT s."""
+    """The study's cluster went away while its tasks ran (:func:`finished`): the scheduler, or
+    every worker for WORKER_TIMEOUT s."""
 
 
 class EnvironmentMismatch(ClusterError):  # noqa: N818 - a ClusterError, named for what it is
@@ -283,8 +283,11 @@ def dask_client(workers: int = 2, scheduler: str | None = None,
             yield client
         finally:
             _START.pop(id(client), None)
-            _unshare(client)
-            client.close()
+            if client.status == "running":
+                _unshare(client)
+                client.close()
+            else:  # the scheduler is gone (ClusterLost), and its plugins with it
+                _close_quietly(client)
         return
     # The workers are started ignoring SIGINT (an ignored signal stays ignored in a child): a
     # Ctrl-C reaches the whole process group, and this process, not each worker, ends the study
@@ -314,7 +317,10 @@ def finished(client: Client, futures: Iterable[Future]) -> Iterator[Future]:
     watched meanwhile, where Dask says nothing: a worker that leaves (a killed job, a lost node)
     is a note on stderr, as Dask runs its tasks again on the others; with no worker left, the
     note says the study waits WORKER_TIMEOUT s for one, then ClusterLost saying how to start
-    one (Dask would wait for ever)."""
+    one (Dask would wait for ever). A lost connection to the scheduler (Dask cancels every
+    future at once) is ClusterLost too, not a cancelled future for every task left."""
+    from concurrent.futures import CancelledError
+
     from dask.distributed import as_completed
 
     pending = as_completed(futures)
@@ -326,14 +332,22 @@ def finished(client: Client, futures: Iterable[Future]) -> Iterator[Future]:
     look = time.monotonic()
     while not pending.is_empty():
         if pending.has_ready():
-            yield from pending.next_batch(block=False)
+            for future in pending.next_batch(block=False):
+                if future.status == "cancelled":
+                    try:
+                        future.result()
+                    except CancelledError as err:
+                        if getattr(err, "reason", None) == "scheduler-connection-lost":
+                            raise ClusterLost(f"lost the connection to the Dask scheduler at "
+                                              f"{address}") from None
+                yield future
             continue
         now = time.monotonic()
         if remote and now >= look:
             look = now + WATCH_INTERVAL
             try:
                 current = set(client.nthreads(callback_timeout=WATCH_INTERVAL))
-            except Exception:  # the scheduler is away, for now
+            except Exception:  # the scheduler is away: its futures come back cancelled
                 current = workers
             if workers is not None and current is not None:
                 for gone in sorted(workers - current):
@@ -355,6 +369,23 @@ def finished(client: Client, futures: Iterable[Future]) -> Iterator[Future]:
                 raise ClusterLost(f"{address}: no worker connected for {WORKER_TIMEOUT:g} s "
                                   f"(start some with: {start})")
         time.sleep(0.05)
+
+
+def _close_quietly(client: Client) -> None:
+    """Close a client that lost its scheduler at once, without Dask's log of the reconnection it
+    cuts short (a traceback, or after 10 s 'Failed to reconnect'): the study says it in one
+    line."""
+    import logging
+
+    def quiet(record: logging.LogRecord) -> bool:
+        return False
+
+    logger = logging.getLogger("distributed.client")
+    logger.addFilter(quiet)
+    try:
+        client.close()
+    finally:
+        logger.removeFilter(quiet)
 
 
 def _unshare(client: Client) -> None:

@@ -235,6 +235,55 @@ def test_lost_workers_are_said_and_a_campaign_without_any_stops_keeping_its_rows
     assert [r["run"] for r in rows] == ["0", "1"] and rows[int(kept[0]["run"])] == kept[0]
 
 
+def test_a_campaign_whose_scheduler_is_lost_stops_in_one_line_keeping_its_rows(
+        built, tmp_path):
+    """The scheduler killed (kill -9) while a row runs: the campaign wrote every row still to
+    run as 'task failed: FutureCancelledError ... scheduler-connection-lost', counted them in
+    its summary as rows that did not complete and ended with a progress line of all rows
+    done, after Dask's log of its failed reconnection. Now it stops at once with one line
+    saying the scheduler was lost and how many rows it kept, Dask's log of the reconnection
+    it cuts short left out; the table holds only the finished row, and a resume on a new
+    scheduler computes only the other."""
+    import logging
+
+    from orchestrator import parallel
+    from orchestrator.cli import classify
+
+    out = tmp_path / "c"
+    with dask_nodes(tmp_path, workers=1) as (file, procs):
+        address = json.loads(file.read_text())["address"]
+        thread, box = _in_thread(run_campaign, out, 2, scheduler=address, seed=7,
+                                 stop_time=40.0, fault_after=20.0, progress=False,
+                                 log=lambda _: None)
+        _rows_in(out / "campaign.csv", 1)  # one row done, the other running
+        logged: list[str] = []
+        handler = logging.Handler()
+        handler.emit = lambda record: logged.append(record.getMessage())
+        logging.getLogger("distributed.client").addHandler(handler)
+        try:
+            procs[0].kill()
+            thread.join(timeout=120)
+        finally:
+            logging.getLogger("distributed.client").removeHandler(handler)
+        assert not thread.is_alive()
+    assert not logged, logged  # Dask's own log of the reconnection
+    error = box.get("error")
+    assert isinstance(error, parallel.ClusterError), box
+    assert str(error) == (f"lost the connection to the Dask scheduler at {address}; 1 of 2 "
+                          f"rows done in {out / 'campaign.csv'}: the same command resumes the "
+                          "campaign on a cluster with workers")
+    assert classify(error)[0] == 1
+    with (out / "campaign.csv").open() as f:
+        kept = list(csv.DictReader(f))
+    assert [r["status"] for r in kept] == ["completed"]
+    assert not (out / "campaign_summary.json").exists()
+    logs: list[str] = []  # on a new scheduler (a LocalCluster's): only the other row
+    rows = run_campaign(out, 2, workers=1, seed=7, stop_time=40.0, fault_after=20.0,
+                        progress=False, log=logs.append)
+    assert logs[0].startswith("resuming: 1 of 2 rows done")
+    assert [r["run"] for r in rows] == ["0", "1"] and rows[int(kept[0]["run"])] == kept[0]
+
+
 @pytest.fixture(scope="module")
 def campaign(built, tmp_path_factory):
     """Two rows on a LocalCluster, then resumed to three on a scheduler given by the scheduler
