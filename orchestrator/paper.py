@@ -29,6 +29,7 @@ from .parallel import (
     TRAJECTORY,
     dask_client,
     environment,
+    finished,
     run_one,
     share_system,
     system_archive,
@@ -216,11 +217,9 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
         trunks = {k: submit(f"{k}_no_failure", ch, fault="none", branches=Branches(
             AftcAtFaultPoints(), after=EARLIEST) if k in branched else None)
             for k, ch in studies.items()}
-        from dask.distributed import as_completed
-
         names = {f: k for k, f in trunks.items()}
         refs, points, jobs, done = {}, {}, {}, {}
-        for f in as_completed(list(trunks.values())):  # fault runs start as soon as they can
+        for f in finished(client, list(trunks.values())):  # fault runs start when they can
             k = names[f]
             ref = refs[k] = f.result()
             rs = ref["summary"]
@@ -257,7 +256,7 @@ def reproduce(out: Path, workers: int = 2, scheduler: str | None = None, wind: f
             f"{'the cluster' if scheduler or scheduler_file else f'{workers} workers'}"
             + (f", {already} of them done already" if already else ""))
         keys = {f: key for key, f in jobs.items()}
-        for n, f in enumerate(as_completed(list(jobs.values())), 1):
+        for n, f in enumerate(finished(client, list(jobs.values())), 1):
             done[keys[f]] = f.result()
             if n % max(1, len(jobs) // 4) == 0 and already < n < len(jobs):
                 log(f"  {n}/{len(jobs)} fault runs done ({time.perf_counter() - wall0:.0f} s "
