@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 import re
 import shutil
 import time
@@ -945,8 +946,11 @@ def test_after_a_stuck_call_was_interrupted_a_profiled_interpreter_runs_on(lag_s
 
     script = tmp_path / "stuck.py"
     script.write_text(STUCK_THEN_PROFILED)
+    # the script ends with os._exit, which skips the removal of the FMU's extraction folder at
+    # exit: extract it under tmp_path
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
     done = subprocess.run([sys.executable, str(script), str(lag_system), str(tmp_path / "out")],
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, timeout=60, env=env)
     lines = done.stdout.splitlines()
     assert done.returncode == 0, done.stderr[-2000:]
     assert "stuck in an FMU call, interrupted" in lines[0]
