@@ -1,17 +1,17 @@
 """``awes-cosim campaign``: many paired fault runs, in parallel, on Dask.
 
-Run i draws, from a generator seeded by (campaign seed, i): a mean wind uniform in
-[wind_min, wind_max], a wind seed, a phase on the loop and, with ``--fault-value-max``, a stuck
-angle uniform in +/- that bound. Its paired no-fault run flies first; the rudder then sticks (at
-0 deg unless the angle is drawn) at the first time after ``fault_after`` that the no-fault run
-passes that phase, with AFTC on (and, with ``--no-aftc-too``, off). Each pair is one task, so a
-row is complete when it lands in campaign.csv; an interrupted campaign restarted with the same
-folder skips the rows it already has; a task that raised (a lost worker, say) leaves a row with
-status "task failed: ..." and the campaign goes on, and a resumed campaign computes those rows
-again. Every row carries the two commands that replay it alone. ``min_altitude_m`` is the lowest
-altitude after the fault (the run summary's ``min_altitude_after_fault_m``, so a replay prints the
-same number). campaign_summary.json and campaign.png describe every row campaign.csv holds, also
-rows beyond a smaller ``--runs`` of a later call.
+Run i draws, from a generator seeded by (campaign seed, i): a mean wind uniform in [wind_min,
+wind_max], a wind seed, a phase on the loop and, with ``--fault-value-max``, a stuck angle uniform
+in +/- that bound. Its paired no-fault run flies first; the rudder then sticks (at 0 deg unless the
+angle is drawn) at the first time after ``fault_after`` that the no-fault run passes that phase,
+with AFTC on (and, with ``--no-aftc-too``, off). Each pair is one task, so a row is complete when it
+lands in campaign.csv; an interrupted campaign restarted with the same folder skips the rows it
+already has; a task that raised (a lost worker, say) leaves a row with status "task failed: ..." and
+the campaign goes on, and a resumed campaign computes those rows again. Every row carries the
+commands that replay it alone (:func:`row_replays`). ``min_altitude_m`` is the lowest altitude after
+the fault (the run summary's ``min_altitude_after_fault_m``, so a replay prints the same number).
+campaign_summary.json and campaign.png describe every row campaign.csv holds, also rows beyond a
+smaller ``--runs`` of a later call.
 """
 
 from __future__ import annotations
@@ -110,9 +110,29 @@ def replay_commands(row: dict, stop_time: float, out: str, system: str = "",
             ) if aftc_on else "--no-aftc "
     return (f"awes-cosim run {common} --fault none --out {ref}",
             f"awes-cosim run {common} {aftc}--fault rudder-stuck "
-            f"--fault-time {row['fault_time_s']} "
+            f"--fault-time {row.get('fault_time_s')} "
             f"--fault-value {float(row.get('fault_value_deg') or 0.0):g} "
             f"--reference {ref} --out {fault_out}")
+
+
+def row_replays(row: dict, stop_time: float, out: str, system: str = "",
+                no_aftc_too: bool = False) -> dict[str, str]:
+    """A table row's replay commands (:func:`replay_commands`): the no-fault run for every row
+    with its wind and seed (also one that failed before its fault: it replays that failure),
+    and the fault runs for a row with a fault time whose comparison window, one loop from the
+    fault, ends by ``stop_time`` (past it, --reference refuses the command; the status says
+    so)."""
+    if row.get("wind_mps") is None or row.get("seed") is None:
+        return {}
+    ref, fault = replay_commands(row, stop_time, out, system)
+    out_row = {"replay_reference": ref}
+    tf, period = row.get("fault_time_s"), row.get("loop_period_s")
+    if tf is None or period is None or tf + period > stop_time + 1e-6:
+        return out_row
+    out_row["replay_fault"] = fault
+    if no_aftc_too:
+        out_row["replay_no_aftc"] = replay_commands(row, stop_time, out, system, aftc_on=False)[1]
+    return out_row
 
 
 OWNED = {"wind.mean_speed": "drawn in --wind-min..--wind-max", "wind.seed": "drawn from --seed",
@@ -397,13 +417,8 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                             # or it fails every row it gets
                             raise ClusterError(str(fut.exception()))
                         row = task_row(fut, run, choices[run])
-                        if row.get("fault_time_s") is not None:
-                            given = shlex.join(system + [f"--set={o}" for o in overrides])
-                            row["replay_reference"], row["replay_fault"] = replay_commands(
-                                row, stop_time, str(out), given)
-                            if no_aftc_too:
-                                row["replay_no_aftc"] = replay_commands(
-                                    row, stop_time, str(out), given, aftc_on=False)[1]
+                        given = shlex.join(system + [f"--set={o}" for o in overrides])
+                        row.update(row_replays(row, stop_time, str(out), given, no_aftc_too))
                         writer.writerow({k: _cell(row.get(k)) for k in FIELDS})
                         f.flush()
                         done[row["run"]] = {k: _cell(row.get(k)) for k in FIELDS}
@@ -522,7 +537,8 @@ def summarize_campaign(rows: list[dict], wind_min: float, wind_max: float,
 
     out["largest_max_distance"] = worst("max_distance_m", lowest=False)
     out["lowest_min_altitude"] = worst("min_altitude_m", lowest=True)
-    out["not_completed"] = [{"run": _run_id(r), "status": r.get("status")}
+    out["not_completed"] = [{"run": _run_id(r), "status": r.get("status"),
+                             "replay_reference": r.get("replay_reference") or None}
                             for r in rows if r.get("status") != "completed"][:20]
     out["by_wind"] = binned(_num(ok, "wind_mps"), wind_min, wind_max, "wind_mps")
     if fault_value_max > 0:

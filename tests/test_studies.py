@@ -8,6 +8,7 @@ import json
 import math
 import os
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -708,13 +709,33 @@ def test_a_row_whose_window_passes_the_stop_time_says_so(built):
     """--stop-time 40 with a fault after 30 s: one loop period from the fault ends after the
     runs do, so the row has no distances (they would cover part of a loop) but a status that
     says why, and no replay that --reference would refuse."""
-    from orchestrator.campaign import pair_task
+    from orchestrator.campaign import pair_task, row_replays
     from orchestrator.parallel import system_archive
 
     row = pair_task(system_archive(), 0, draw(7, 0, 8.0, 14.0), 40.0, 30.0, False)
     assert re.fullmatch(r"the comparison window 3\d\.\d\d-4\d\.\d\d s ends after --stop-time "
                         r"40 s", row["status"]), row
     assert row.get("avg_distance_m") is None and row["fault_time_s"] > 30.0
+    assert set(row_replays(row, 40.0, "out", no_aftc_too=True)) == {"replay_reference"}
+
+
+def test_every_row_replays_its_no_fault_run_and_a_whole_window_its_fault_runs():
+    """A row that failed before its fault still replays its no-fault run (that failure); a row
+    whose window fits the stop time replays its fault runs too, against that no-fault run."""
+    from orchestrator.campaign import row_replays
+
+    base = {"run": 3, "wind_mps": 9.5, "seed": 11}
+    failed = {**base, "status": "no-fault run never reached the fault phase"}
+    assert list(row_replays(failed, 70.0, "c")) == ["replay_reference"]
+    ref = shlex.split(row_replays(failed, 70.0, "c")["replay_reference"])
+    assert ref[ref.index("--wind") + 1] == "9.5" and ref[ref.index("--seed") + 1] == "11"
+    assert ref[ref.index("--fault") + 1] == "none"
+    whole = {**base, "fault_time_s": 40.0, "loop_period_s": 11.8}
+    cmds = row_replays(whole, 70.0, "c", no_aftc_too=True)
+    assert set(cmds) == {"replay_reference", "replay_fault", "replay_no_aftc"}
+    assert "--no-aftc" in shlex.split(cmds["replay_no_aftc"])
+    assert set(row_replays(whole, 51.0, "c")) == {"replay_reference"}  # 40 + 11.8 > 51
+    assert row_replays({"run": 1, "status": "task failed: x"}, 70.0, "c") == {}
 
 
 def test_a_row_whose_run_timed_out_is_computed_again_on_resume(built, tmp_path):
@@ -1122,7 +1143,7 @@ def test_campaign_summary_statistics_on_known_rows():
             for w, d, m in ((8.0, 1.0, 10.0), (10.0, 2.0, 20.0), (12.0, 3.0, 30.0),
                             (14.0, 4.0, 40.0))]
     rows.append({"status": "fault run failed: x", "false_alarm": "True", "wind_mps": "9",
-                 "max_distance_m": "999"})
+                 "max_distance_m": "999", "replay_reference": "awes-cosim run 9"})
     s = summarize_campaign(rows, 8.0, 14.0, bins=3)
     assert (s["rows"], s["completed"], s["failed"], s["detected"], s["false_alarms"]) == (
         5, 4, 1, 4, 1)
@@ -1134,7 +1155,8 @@ def test_campaign_summary_statistics_on_known_rows():
     assert "by_fault_value" not in s
     assert [r["max_distance_m"] for r in s["largest_max_distance"]] == [40.0, 30.0, 20.0, 10.0]
     assert s["largest_max_distance"][0]["wind_mps"] == 14.0
-    assert s["not_completed"] == [{"run": None, "status": "fault run failed: x"}]
+    assert s["not_completed"] == [{"run": None, "status": "fault run failed: x",
+                                   "replay_reference": "awes-cosim run 9"}]
     for r, angle in zip(rows, ("-1", "2.5", "-5.5", "6", "0"), strict=True):
         r["fault_value_deg"] = angle
     rows[3]["ground_contact_time_s"] = "61.2"
