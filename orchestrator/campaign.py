@@ -155,7 +155,7 @@ def pair_task(archive: bytes | SystemRef, run: int, choice: dict, stop_time: flo
     fault = {"fault": "rudder-stuck", "fault_value_deg": choice.get("fault_value_deg", 0.0)}
 
     def plan(trunk: RunResult) -> list:  # the AFTC fault run continues the no-fault run (Branches)
-        tf = phase_time(trunk.results, choice["fault_phase_deg"], fault_after)
+        tf = phase_time(trunk.in_si(), choice["fault_phase_deg"], fault_after)
         if trunk.summary.get("loop_period_s") is None or tf is None \
                 or not trunk.summary["aftc_enabled"]:  # a system without AFTC: from the start
             return []

@@ -144,7 +144,7 @@ class AftcAtFaultPoints:
         if not (_flown(s) and _kept_up(s)) or not s["aftc_enabled"]:
             return []  # no fault runs, or (AFTC off in the system) runs from the start
         try:
-            points = fault_points(trunk.results)
+            points = fault_points(trunk.in_si())
         except RuntimeError:
             return []
         return [replace(trunk.options, fault="rudder-stuck", fault_time=points[name])

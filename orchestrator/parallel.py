@@ -508,7 +508,7 @@ def run_one(archive: bytes | SystemRef, options: dict, columns: tuple[str, ...] 
                 "columns": {}, "branches": []}
 
     def picked(r: RunResult) -> dict:  # a run that ended before its first step has no columns
-        res = r.results
+        res = r.in_si()  # a replacement's other units too: the studies compare in SI
         return {"summary": r.summary, "columns": {
             c: np.asarray(res[c]) for c in columns if c in res.dtype.names} if len(res) else {}}
 

@@ -272,6 +272,12 @@ class RunResult:
     parameters: dict
     branches: list[RunResult] = field(default_factory=list)  # see :class:`Branches`
     options: RunOptions | None = None  # what it ran with
+    non_si: dict[str, dict] = field(default_factory=dict)  # see :func:`non_si_columns`
+
+    def in_si(self) -> np.ndarray:
+        """The results with every Real output column in SI units (results.csv and ``results``
+        keep each FMU's own units)."""
+        return to_si(self.results, self.non_si)
 
 
 def check_out_dir(path: str | os.PathLike) -> None:
@@ -746,7 +752,7 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         for name in RUN_PLOTS:  # an earlier run's plots in this folder are not this run's
             (out_dir / name).unlink(missing_ok=True)
         if opt.plots and len(result.results) > 1 and "loops_completed" in summary:
-            plot_run(si_results(result.results, master), summary, out_dir,
+            plot_run(result.in_si(), summary, out_dir,
                      reference.results if reference is not None else None)
     result.out_dir = out_dir
     return result
@@ -906,7 +912,8 @@ class _Run:
                branched_from: float | None = None) -> RunResult:
         """The run's RunResult: its record and summary (nothing written)."""
         res = recorder.result()
-        si = si_results(res, self.master)  # the summary is in SI units, the results not
+        units = non_si_columns(res, self.master)
+        si = to_si(res, units)  # the summary is in SI units, the results not
         wall = time.perf_counter() - wall0 if wall is None else wall
         sim_time = (float(res["time"][-1]) if len(res) else self.mopt.start_time) \
             - self.mopt.start_time
@@ -942,6 +949,7 @@ class _Run:
             "fmu_wall_time_s": {n: s.wall for n, s in slaves.items()},
             "fmu_warnings": {n: {"count": s.warnings, "first": s.first_warning}
                              for n, s in slaves.items() if s.warnings},
+            "non_si_columns": units,
         }
         if branched_from is not None:
             summary["branched_from_s"] = branched_from
@@ -953,7 +961,7 @@ class _Run:
         if reference is not None:
             summary.update(reference_distances(si, reference, fault))
         summary["provenance"] = provenance(self.master, params)
-        return RunResult(res, summary, None, params, options=opt)
+        return RunResult(res, summary, None, params, options=opt, non_si=units)
 
     def _interrupted(self, opt: RunOptions) -> RunResult:
         """A branch a signal stopped before it had results."""
@@ -1019,11 +1027,13 @@ def provenance(master: Master, params: dict) -> dict:
             "components": components}
 
 
-def si_results(res: np.ndarray, master: Master) -> np.ndarray:
-    """``res`` with every Real output column in SI units, for the summary and the plots,
-    which read them so. The results themselves (results.csv) are in each FMU's units, which an
-    FMU from elsewhere may declare otherwise (speeds in km/h): the master converts them on the
-    connections, so such a system flies as the project's, and its figures must read alike."""
+def non_si_columns(res: np.ndarray, master: Master) -> dict[str, dict]:
+    """The Real output columns of ``res`` in a unit other than SI, each with its unit's name,
+    factor and offset (SI = factor * value + offset). The results (results.csv) are in each
+    FMU's units, which an FMU from elsewhere may declare otherwise (speeds in km/h, positions in
+    km): the master converts them on the connections, so such a system flies as the project's,
+    and the summary, distances and plots read them through :func:`to_si`. summary.json records
+    this map, so a run read back as a ``--reference`` converts alike."""
     convert = {}
     for name, slave in master.slaves.items():
         units = master.structure.units_of(name)
@@ -1033,12 +1043,20 @@ def si_results(res: np.ndarray, master: Master) -> np.ndarray:
                 continue
             unit = units.get(master.structure.unit_of(name, v) or "")
             if unit is not None and (unit.factor, unit.offset) != (1.0, 0.0):
-                convert[column] = unit
-    if not convert:
+                convert[column] = {"unit": unit.name, "factor": unit.factor,
+                                   "offset": unit.offset}
+    return convert
+
+
+def to_si(res: np.ndarray, units: dict[str, dict]) -> np.ndarray:
+    """``res`` with the columns of ``units`` (:func:`non_si_columns`) in SI units; ``res``
+    itself when there are none."""
+    units = {c: u for c, u in units.items() if c in (res.dtype.names or ())}
+    if not units:
         return res
     out = res.copy()
-    for column, unit in convert.items():
-        out[column] = unit.factor * res[column] + unit.offset
+    for column, u in units.items():
+        out[column] = float(u["factor"]) * res[column] + float(u["offset"])
     return out
 
 
@@ -1195,6 +1213,12 @@ def load_reference(folder: Path, fault: dict | None, mopt: MasterOptions) -> Ref
     if mopt.stop_time < t0 + period - 1e-6:
         raise UsageError(f"--stop-time {mopt.stop_time:g}: the run ends before the end of the "
                          f"comparison window {window} with {where}")
+    units = summary.get("non_si_columns") or {}
+    try:
+        results = to_si(results, units)
+    except (AttributeError, KeyError, TypeError, ValueError):
+        raise UsageError(f"{where}: summary.json's non_si_columns is not a map of column to "
+                         "unit, factor and offset") from None
     return Reference(folder, results, float(period))
 
 

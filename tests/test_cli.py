@@ -335,6 +335,10 @@ def test_a_replacement_in_other_units_gives_the_summary_in_si_units(built, tmp_p
     for key in ("mean_reel_out_speed_mps", "mean_mechanical_power_W",
                 "mean_ground_tether_force_N"):
         assert kmh_run.summary[key] == pytest.approx(built_run.summary[key], rel=1e-6), key
+    assert kmh_run.summary["non_si_columns"]["winch.speed"] == {
+        "unit": "km/h", "factor": pytest.approx(1 / 3.6), "offset": 0.0}
+    assert np.allclose(kmh_run.in_si()["winch.speed"], built_run.results["winch.speed"],
+                       atol=1e-9)  # what the studies compare
 
 
 @pytest.mark.parametrize("item, message", [
@@ -398,6 +402,46 @@ def test_a_run_with_a_reference_plots_the_distance_to_it(built, tmp_path):
     simulate(fault="rudder-stuck", fault_time=14.0, stop_time=26.0, progress=False,
              out_dir=str(out))
     assert (out / "trajectory.png").exists() and not (out / "reference.png").exists()
+
+
+def test_a_reference_in_other_units_is_compared_in_si(built, tmp_path):
+    """A reference whose aircraft wrote its position in km (results.csv in km, summary.json's
+    non_si_columns saying so, as a run of such an aircraft writes them) gives the distances
+    the same reference in metres does, not the distance between metres and kilometres."""
+    import shutil
+
+    from orchestrator.results import load_results
+
+    simulate(fault="none", stop_time=26.0, plots=False, progress=False,
+             out_dir=str(tmp_path / "ref"))
+    km = tmp_path / "ref_km"
+    shutil.copytree(tmp_path / "ref", km)
+    res = load_results(km / "results.csv")
+    names = list(res.dtype.names)
+    columns = ("aircraft.x", "aircraft.y", "aircraft.z")
+    for c in columns:
+        res[c] = res[c] / 1000.0
+    np.savetxt(km / "results.csv", np.column_stack([res[n] for n in names]), delimiter=",",
+               header=",".join(names), comments="", fmt="%.17g")
+    summary = json.loads((km / "summary.json").read_text())
+    assert summary["non_si_columns"] == {}  # the built system is in SI
+    summary["non_si_columns"] = {c: {"unit": "km", "factor": 1000.0, "offset": 0.0}
+                                 for c in columns}
+    (km / "summary.json").write_text(json.dumps(summary))
+    runs = {name: simulate(fault="rudder-stuck", fault_time=14.0, stop_time=26.0, plots=False,
+                           progress=False, reference=str(tmp_path / name),
+                           out_dir=str(tmp_path / f"run_{name}")).summary
+            for name in ("ref", "ref_km")}
+    for key in ("avg_distance_to_reference_m", "max_distance_to_reference_m"):
+        assert 0.0 < runs["ref"][key] < 50.0
+        assert runs["ref_km"][key] == pytest.approx(runs["ref"][key], rel=1e-9, abs=1e-9), key
+    summary["non_si_columns"] = ["aircraft.x"]
+    (km / "summary.json").write_text(json.dumps(summary))
+    out = cli("run", "--stop-time", "26", "--fault-time", "14", "--out", str(tmp_path / "r"),
+              "--reference", str(km))
+    assert out.returncode == 2 and out.stderr.strip() == (
+        f"awes-cosim: error: --reference {km}: summary.json's non_si_columns is not a map of "
+        "column to unit, factor and offset"), out.stderr
 
 
 def _refused_scenario(tmp_path: Path, scenario: Path) -> str:
