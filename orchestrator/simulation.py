@@ -584,6 +584,33 @@ class _Loaded:
             self.structure.close()
 
 
+def _run_options(call: str, options: object, kwargs: dict[str, Any]) -> RunOptions:
+    """``options`` with ``kwargs`` applied; UsageError for ``options`` that is not a
+    :class:`RunOptions` (a structure's path given first, as to ``awes-cosim run``)."""
+    if options is not None and not isinstance(options, RunOptions):
+        raise UsageError(f"{call}(options={options!r}): expected a RunOptions or None (a "
+                         "structure file is given as structure=...)")
+    opt = options or RunOptions()
+    return RunOptions(**{**asdict(opt), **kwargs}) if kwargs else opt
+
+
+def _check_arguments(observers: object, branches: object) -> None:
+    """UsageError for observers that are not a list of observers, or branches that are not a
+    :class:`Branches`, before any FMU is loaded."""
+    if observers is not None:
+        if not isinstance(observers, list | tuple):
+            raise UsageError(f"simulate(observers={observers!r}): expected a list of "
+                             "observers or None")
+        for o in observers:
+            lacks = [m for m in ("start", "update", "finish") if not callable(getattr(o, m, None))]
+            if lacks:
+                raise UsageError(f"simulate(observers=...): {o!r} is not an observer (it has "
+                                 f"no {', '.join(lacks)}; see orchestrator.observers.Observer)")
+    if branches is not None and not isinstance(branches, Branches):
+        raise UsageError(f"simulate(branches={branches!r}): expected a Branches (plan, after, "
+                         "every) or None")
+
+
 @contextlib.contextmanager
 def open_system(options: RunOptions | None = None, **kwargs: Any
                 ) -> Iterator[tuple[Master, dict[str, dict[str, object]]]]:
@@ -597,9 +624,7 @@ def open_system(options: RunOptions | None = None, **kwargs: Any
             while master.k < master.n_steps:
                 master.step()
     """
-    opt = options or RunOptions()
-    if kwargs:
-        opt = RunOptions(**{**asdict(opt), **kwargs})
+    opt = _run_options("open_system", options, kwargs)
     system = _Loaded(resolve_structure(opt), opt)
     try:
         yield system.load(opt)
@@ -616,9 +641,8 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
     the results so far are written and summarised. ``branches``: fault runs continued from this
     (fault-free) run's saved states, returned in ``RunResult.branches`` (see :class:`Branches`).
     """
-    opt = options or RunOptions()
-    if kwargs:
-        opt = RunOptions(**{**asdict(opt), **kwargs})
+    opt = _run_options("simulate", options, kwargs)
+    _check_arguments(observers, branches)
     if branches is not None:
         _check_trunk(opt)
     if opt.keep_files and opt.out_dir:

@@ -569,6 +569,34 @@ def test_the_python_api_refuses_options_of_the_wrong_kind(options, message):
         simulate(**options, stop_time=1.0, keep_files=False, plots=False, progress=False)
 
 
+def test_the_python_api_refuses_arguments_of_the_wrong_kind_before_loading(built, tmp_path):
+    """A structure's path given first (as to ``awes-cosim run``), an observer not in a list or
+    without an observer's methods, a plan function instead of Branches: a UsageError naming
+    the argument, not an AttributeError, and no failed run folder."""
+    from orchestrator.observers import Recorder
+    from orchestrator.simulation import Branches, UsageError, open_system
+
+    out = tmp_path / "out"
+    kw = {"fault": "none", "stop_time": 1.0, "out_dir": str(out), "plots": False,
+          "progress": False}
+    for call, message in (
+            (lambda: simulate("x.ssp"), r"simulate\(options='x.ssp'\): expected a RunOptions"),
+            (lambda: simulate("x.ssp", stop_time=1.0), r"simulate\(options='x.ssp'\)"),
+            (lambda: open_system("x.ssp").__enter__(), r"open_system\(options='x.ssp'\)"),
+            (lambda: simulate(**kw, observers=Recorder()), r"expected a list of observers"),
+            (lambda: simulate(**kw, observers=[object()]),
+             r"<object object at .*> is not an observer \(it has no start, update, finish"),
+            (lambda: simulate(**kw, branches=lambda r: []), r"expected a Branches"),
+            (lambda: simulate(**kw, branches=Branches(lambda r: []), keep_files=False),
+             None)):
+        if message is None:  # a Branches is taken
+            assert call().summary["status"] == "completed"
+            continue
+        with pytest.raises(UsageError, match=message):
+            call()
+    assert not out.exists()
+
+
 def test_a_branches_plan_must_return_a_list_of_run_options(built):
     """A plan returning one RunOptions or a dict is one line saying what it must return."""
     from dataclasses import replace
