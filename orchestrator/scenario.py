@@ -177,6 +177,10 @@ class ScenarioRunner:
             return
         if e.unit is not None and v.type != "Real":
             raise ScenarioError(f"{where}: a unit ('{e.unit}') on a {v.type} value")
+        if isinstance(e.value, str) and v.type in ("Real", "Integer"):  # "3", "-3 deg"
+            unit = " and its unit in 'unit'" if v.type == "Real" else ""
+            raise ScenarioError(f"{where}: value {e.value!r} is a string, not a {v.type} (give "
+                                f"the number without quotes{unit})")
         try:
             if isinstance(e.value, bool) and v.type != "Boolean":
                 raise TypeError

@@ -467,11 +467,18 @@ def _refused_scenario(tmp_path: Path, scenario: Path) -> str:
      "aircraft.rudder_stuck: a unit ('deg') on a Boolean value"),
     ('variable = "controller.force_ref"\nvalue = true\n',
      "controller.force_ref: value True is not a Real"),
+    ('variable = "aircraft.rudder_stuck_angle"\nvalue = "-3 deg"\n',
+     "aircraft.rudder_stuck_angle: value '-3 deg' is a string, not a Real (give the number "
+     "without quotes and its unit in 'unit')"),
+    ('variable = "controller.force_ref"\nvalue = "500"\n',
+     "controller.force_ref: value '500' is a string, not a Real (give the number without "
+     "quotes and its unit in 'unit')"),
 ])
 def test_a_bad_scenario_event_is_refused_before_the_run(built, tmp_path, event, message):
     """An event at 1 s setting the force set point to -5 N, a stuck angle in kg or beyond the
-    rudder's travel, a Boolean that is 5 or has a unit, a Real that is true: refused before the
-    run, naming the file, the event and the bound, the unit or the type."""
+    rudder's travel, a Boolean that is 5 or has a unit, a Real that is true or a string (as
+    the time is refused as one): refused before the run, naming the file, the event and the
+    bound, the unit or the type."""
     scenario = tmp_path / "s.toml"
     scenario.write_text(f"[[event]]\ntime = 1.0\n{event}")
     line = _refused_scenario(tmp_path, scenario)
