@@ -4,6 +4,8 @@ An event sets a variable to a value at a time (``set``), holds a connected input
 time on, overriding its connection (``hold``), or gives it back to its connection (``release``).
 ``set`` on a connected input lasts one step (the connection writes it again); use ``hold`` there.
 Targets are inputs or tunable parameters; fixed parameters cannot change during a run.
+Two events that change one variable at one communication point are refused: the later would
+undo the earlier.
 
 Scenario files are TOML (or JSON with the same structure)::
 
@@ -141,8 +143,16 @@ class ScenarioRunner:
         self.events = sorted(events, key=lambda e: e.time)
         self.applied: list[tuple[float, Event]] = []
         held: set[str] = set()
+        acting: dict[tuple[str, int], Event] = {}  # by variable and point: one change each
         for e in self.events:
             self._check(e, units)
+            k = self._point(e.time)
+            other = acting.setdefault((e.target, k), e) if k >= 0 else e
+            if other is not e:  # the later one would silently undo the earlier
+                raise ScenarioError(f"{e.origin}: {e.target} at {e.time:g} s: {other.origin} "
+                                    "changes it at the same communication point "
+                                    f"({master.point(k):g} s), where the later change would "
+                                    "undo the earlier; give one of them")
             if e.action == "hold":
                 held.add(e.target)
             elif e.action == "release":  # one that gives nothing back would be ignored
@@ -150,6 +160,18 @@ class ScenarioRunner:
                     raise ScenarioError(f"{e.origin}: {e.target}: 'release' at {e.time:g} s, "
                                         "but no 'hold' event holds it before")
                 held.discard(e.target)
+
+    def _point(self, time: float) -> int:
+        """The communication point an event at ``time`` acts at (:func:`due`); -1 for one that
+        never acts (refused later, naming the stop time)."""
+        opt = self.master.options
+        last = opt.n_steps - 1
+        if not due(time, opt.point(last), opt.step):
+            return -1
+        k = max(0, math.floor((time - opt.start_time) / opt.step - 0.5) - 1)
+        while not due(time, opt.point(k), opt.step):
+            k += 1
+        return k
 
     def _check(self, e: Event, units: dict[str, ssp.Unit]) -> None:
         slaves = self.master.slaves

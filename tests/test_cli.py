@@ -485,6 +485,31 @@ def test_a_bad_scenario_event_is_refused_before_the_run(built, tmp_path, event, 
     assert line == f"awes-cosim: error: {scenario}: event 1: {message}", line
 
 
+def test_two_changes_of_one_variable_at_one_communication_point_are_refused(built, tmp_path):
+    """Two events for one variable that act at one point (1.0 and 1.004 s in 10 ms steps), or
+    a scenario event where --fault-time sticks the rudder: the later would silently undo the
+    earlier, so the run is refused naming both; at the next point (1.006 s) both act."""
+    from orchestrator.scenario import ScenarioError
+
+    scenario = tmp_path / "s.toml"
+    event = '[[event]]\ntime = {}\nvariable = "controller.force_ref"\nvalue = {}\n'
+    scenario.write_text(event.format(1.0, 500.0) + event.format(1.004, 600.0))
+    assert _refused_scenario(tmp_path, scenario) == (
+        f"awes-cosim: error: {scenario}: event 2: controller.force_ref at 1.004 s: {scenario}: "
+        "event 1 changes it at the same communication point (1 s), where the later change "
+        "would undo the earlier; give one of them")
+    kw = {"stop_time": 1.5, "keep_files": False, "plots": False, "progress": False}
+    scenario.write_text('[[event]]\ntime = 1.0\nvariable = "aircraft.rudder_stuck_angle"\n'
+                        'value = -3.0\nunit = "deg"\n')
+    with pytest.raises(ScenarioError, match=rf"^{re.escape(str(scenario))}: event 1: aircraft"
+                                            r"\.rudder_stuck_angle at 1 s: the default "
+                                            r"--fault-value 0 "):
+        simulate(fault_time=1.0, scenario_file=str(scenario), **kw)
+    scenario.write_text(event.format(1.0, 500.0) + event.format(1.006, 600.0))
+    r = simulate(fault="none", scenario_file=str(scenario), **kw)
+    assert [e["time_s"] for e in r.summary["scenario"]] == [1.0, pytest.approx(1.01)]
+
+
 @pytest.mark.parametrize("time, acts_at", [(1.994, 1.99), (1.996, None), (2.0, None),
                                            (3.0, None)])
 def test_an_event_acts_at_the_last_point_or_is_refused_as_too_late(built, tmp_path, time,
