@@ -23,6 +23,7 @@ Scenario files are TOML (or JSON with the same structure)::
 
 from __future__ import annotations
 
+import difflib
 import json
 import math
 import tomllib
@@ -183,9 +184,13 @@ class ScenarioRunner:
         if e.component not in slaves:
             raise ScenarioError(f"{where}: no component '{e.component}' "
                                 f"(components: {', '.join(slaves)})")
-        v = slaves[e.component].variables.get(e.variable)
-        if v is None:
-            raise ScenarioError(f"{where}: no such variable in {e.component}")
+        names = slaves[e.component].variables
+        v = names.get(e.variable)
+        if v is None:  # as --set says it
+            near = difflib.get_close_matches(e.variable, names, n=1) or [
+                n for n in names if n.lower() == e.variable.lower()]
+            raise ScenarioError(f"{where}: no such variable in {e.component}"
+                                + (f" (did you mean {e.component}.{near[0]}?)" if near else ""))
         connected = self.master.input_slot(e.component, e.variable) is not None
         if v.causality != "input" and not (v.causality == "parameter"
                                            and v.variability == "tunable"):

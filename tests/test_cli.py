@@ -470,6 +470,8 @@ def _refused_scenario(tmp_path: Path, scenario: Path) -> str:
     ('variable = "aircraft.rudder_stuck_angle"\nvalue = "-3 deg"\n',
      "aircraft.rudder_stuck_angle: value '-3 deg' is a string, not a Real (give the number "
      "without quotes and its unit in 'unit')"),
+    ('variable = "aircraft.ruder_stuck"\nvalue = true\n',
+     "aircraft.ruder_stuck: no such variable in aircraft (did you mean aircraft.rudder_stuck?)"),
     ('variable = "controller.force_ref"\nvalue = "500"\n',
      "controller.force_ref: value '500' is a string, not a Real (give the number without "
      "quotes and its unit in 'unit')"),
@@ -477,8 +479,8 @@ def _refused_scenario(tmp_path: Path, scenario: Path) -> str:
 def test_a_bad_scenario_event_is_refused_before_the_run(built, tmp_path, event, message):
     """An event at 1 s setting the force set point to -5 N, a stuck angle in kg or beyond the
     rudder's travel, a Boolean that is 5 or has a unit, a Real that is true or a string (as
-    the time is refused as one): refused before the run, naming the file, the event and the
-    bound, the unit or the type."""
+    the time is refused as one), a misspelt variable: refused before the run, naming the file,
+    the event and the bound, the unit, the type or the name meant (as --set does)."""
     scenario = tmp_path / "s.toml"
     scenario.write_text(f"[[event]]\ntime = 1.0\n{event}")
     line = _refused_scenario(tmp_path, scenario)
