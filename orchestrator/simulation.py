@@ -387,20 +387,22 @@ def assemble_parameters(structure: ssp.SystemStructure, variables: dict[str, dic
               for n, c in structure.components.items()}
     where = {(n, k): f"{p.where}: {n}.{k}" for n, c in structure.components.items()
              for k, p in c.parameters.items()}
-    convenience = []
+    convenience = []  # (component, variable, value, the option as given)
     if opt.wind is not None:
-        convenience.append(("wind", "mean_speed", opt.wind, "--wind"))
+        convenience.append(("wind", "mean_speed", opt.wind, f"--wind {opt.wind}"))
     if opt.turbulence is not None:
-        convenience.append(("wind", "turbulence", opt.turbulence, "--turbulence"))
+        convenience.append(("wind", "turbulence", opt.turbulence,
+                            f"--turbulence {opt.turbulence}"))
     if opt.seed is not None:
-        convenience.append(("wind", "seed", int(opt.seed), "--seed"))
-    if opt.aftc is not None:
-        convenience.append(("controller", "aftc_enabled", bool(opt.aftc), "--no-aftc"))
-    for comp, var, value, flag in convenience:
+        convenience.append(("wind", "seed", int(opt.seed), f"--seed {int(opt.seed)}"))
+    if opt.aftc is not None:  # a flag without a value; aftc=True has no flag
+        convenience.append(("controller", "aftc_enabled", bool(opt.aftc),
+                            "RunOptions.aftc = True" if opt.aftc else "--no-aftc"))
+    for comp, var, value, given in convenience:
         if comp not in variables or var not in variables[comp]:
-            raise UsageError(f"{flag}: the system has no {comp}.{var}")
+            raise UsageError(f"{given.split()[0]}: the system has no {comp}.{var}")
         params[comp][var] = value
-        where[comp, var] = f"{flag} {value}"
+        where[comp, var] = given
     by_option = {(comp, var): where[comp, var] for comp, var, _, _ in convenience}
     for text in opt.overrides:
         comp, var, value = parse_override(text)

@@ -147,6 +147,9 @@ def test_an_out_folder_that_cannot_be_written_is_one_line_before_any_work(built,
      "--set wind.mean_speed=10: --wind 12.0 sets wind.mean_speed too; give one of them"),
     (["--set", "winch.tau=1", "--set", "winch.tau=2"],
      "--set winch.tau=2: --set winch.tau=1 sets winch.tau too; give one of them"),
+    (["--no-aftc", "--set", "controller.aftc_enabled=true"],  # a flag: no "--no-aftc False"
+     "--set controller.aftc_enabled=true: --no-aftc sets controller.aftc_enabled too; give one "
+     "of them"),
     (["--step", "1e-9"], "--step 1e-09: 1e+08 communication steps for 0.1 s, more than 2e+06"),
     (["build/ssp/SystemStructure.ssp", "--variant", "no_aftc"],
      "--variant no_aftc: a structure file is given too (build/ssp/SystemStructure.ssp)"),
