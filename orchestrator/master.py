@@ -177,8 +177,9 @@ class SimulationError(RuntimeError):
 
 class FmuTerminated(Exception):  # noqa: N818 - not an error: the model ends the run
     """A component asked to end the simulation: its fmi2DoStep returned fmi2Discard and
-    fmi2GetBooleanStatus(fmi2Terminated) says so (FMI 2.0, 4.2.3; a Modelica terminate(), say).
-    The run ends completed at the step's start, the last communication point all reached."""
+    fmi2GetBooleanStatus(fmi2Terminated) says so (FMI 2.0, 4.2.3; a Modelica terminate(), say),
+    and it logged no error in that call. The run ends completed at the step's start, the last
+    communication point all reached."""
 
     def __init__(self, component: str, time: float, message: str) -> None:
         super().__init__(f"{component} ended the simulation at t = {time:.3f} s: {message}")
@@ -386,12 +387,19 @@ class Slave:
         try:
             status = self.fmu.fmi2DoStep(self.fmu.component, t, h, final)
         except FMICallException as err:
-            if err.status == 2 and self._wants_to_terminate():
+            if err.status == 2 and not self._logged_error(since) and self._wants_to_terminate():
                 raise FmuTerminated(self.name, t, self.last_error(since)) from None
             raise
         if status == 1 and self.warnings == logged:
             self.receive(1, f"fmi2DoStep returned fmi2Warning at t = {t:.3f} s without a "
                             "message")
+
+    def _logged_error(self, since: int) -> bool:
+        """Whether the FMU logged an fmi2Error or fmi2Fatal message from message ``since`` on:
+        a failed step, not the model's end, though pythonfmu 0.7 sets fmi2Terminated after
+        every doStep that returns fmi2Discard (measured: the diverged aircraft, the tether
+        reeled in, a step longer than the control period)."""
+        return any(status in (3, 4) for k, status, _ in self.messages if k >= since)
 
     def _wants_to_terminate(self) -> bool:
         """After fmi2Discard from fmi2DoStep: fmi2GetBooleanStatus(fmi2Terminated) (False when

@@ -413,6 +413,24 @@ def test_an_fmu_that_ends_the_simulation_completes_the_run(built, tmp_path, monk
                 r.summary["error"]
 
 
+def test_a_failed_step_of_a_pythonfmu_fmu_fails_the_run_though_it_says_terminated(built,
+                                                                                    tmp_path):
+    """pythonfmu 0.7 sets fmi2Terminated after every doStep that returns fmi2Discard, also when
+    the step failed: the aircraft diverging under a held 1e9 N tether force logs an error and
+    returns False. The run is failed with that message (exit code 1), not completed as ended
+    by the aircraft, and keeps its results."""
+    scenario_file = tmp_path / "s.toml"
+    scenario_file.write_text('[[event]]\ntime = 1.0\nvariable = "aircraft.tether_force_z"\n'
+                             'action = "hold"\nvalue = 1e9\n')
+    r = simulate(fault="none", stop_time=2.0, scenario_file=str(scenario_file), plots=False,
+                 progress=False, out_dir=str(tmp_path / "r"))
+    assert (r.summary["status"], r.summary["ended_by"]) == ("failed", None)
+    assert r.summary["error"].startswith("aircraft: doStep failed (fmi2Discard) at t = 1.000 s: "
+                                         "aircraft state diverged at t = 1.010 s")
+    assert r.results["time"][-1] == pytest.approx(1.0)
+    assert len((tmp_path / "r" / "results.csv").read_text().splitlines()) == 1 + 101
+
+
 def test_the_log_of_an_fmu_is_bounded_and_its_warnings_counted(lag_system):
     """An FMU that logs at every step keeps the last MESSAGES_KEPT messages in memory, counts
     them all, and counts its warnings with the first one's text."""
