@@ -726,7 +726,10 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
     except Exception as err:
         bad_input = isinstance(err, UsageError | scen.ScenarioError | ssp.SystemStructureError)
         if opt.keep_files and not bad_input:  # bad input ran nothing: leave the folder alone
-            _write_failure(out_dir, str(err), sim_time, time.perf_counter() - wall0,
+            own = type(err).__module__.startswith(__package__)  # else an observer's KeyError
+            text = str(err) if own else (f"{type(err).__name__}: {err}" if str(err) else
+                                         type(err).__name__)
+            _write_failure(out_dir, text, sim_time, time.perf_counter() - wall0,
                            results_written=streaming)
         raise
     finally:

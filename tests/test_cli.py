@@ -1139,6 +1139,15 @@ def test_an_observer_error_mid_run_keeps_the_results_written(built: dict, tmp_pa
     with (out / "results.csv").open() as f:
         assert float(list(csv.DictReader(f))[-1]["time"]) == pytest.approx(0.5)
 
+    class Lookup(Observer):  # an error whose text alone says little: its type is kept
+        def update(self, t: float, values: np.ndarray) -> None:
+            raise KeyError("aircraft.height")
+
+    with pytest.raises(KeyError):
+        simulate(stop_time=2.0, fault="none", out_dir=str(out), plots=False, progress=False,
+                 observers=[Lookup()])
+    assert json.loads((out / "summary.json").read_text())["error"] == "KeyError: 'aircraft.height'"
+
 
 def test_a_run_refused_after_loading_its_fmus_frees_them(
         built: dict, monkeypatch: pytest.MonkeyPatch) -> None:
