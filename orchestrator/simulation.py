@@ -973,7 +973,8 @@ class _Run:
             "ground_contact_time_s": _ground_contact(si),
             "scenario": [{"time_s": t, "variable": e.target, "action": e.action,
                           "value": e.value} for t, e in runner.applied],
-            "options": {k: v for k, v in asdict(opt).items() if v not in (None, [], ())},
+            "options": {k: os.fspath(v) if isinstance(v, os.PathLike) else v  # a Path given
+                        for k, v in asdict(opt).items() if v not in (None, [], ())},
             "init_wall_time_s": init_wall,
             "fmu_wall_time_s": {n: s.wall for n, s in slaves.items()},
             "fmu_warnings": {n: {"count": s.warnings, "first": s.first_warning}

@@ -606,6 +606,21 @@ def test_the_python_api_refuses_options_of_the_wrong_kind(options, message):
         simulate(**options, stop_time=1.0, keep_files=False, plots=False, progress=False)
 
 
+def test_paths_given_as_path_objects_reach_summary_json_as_text(built, tmp_path):
+    """RunOptions takes a path as a str or a pathlib.Path; a Path out_dir or scenario_file
+    made the run end in 'Object of type PosixPath is not JSON serializable', after it had run,
+    with no summary.json."""
+    scenario_file = tmp_path / "s.toml"
+    scenario_file.write_text('[[event]]\ntime = 0.2\nvariable = "controller.force_ref"\n'
+                             "value = 500.0\n")
+    out = tmp_path / "r"
+    r = simulate(fault="none", stop_time=0.5, plots=False, progress=False, out_dir=out,
+                 scenario_file=scenario_file)
+    options = json.loads((out / "summary.json").read_text())["options"]
+    assert options["out_dir"] == str(out) and options["scenario_file"] == str(scenario_file)
+    assert r.summary["options"] == options and r.out_dir == out
+
+
 def test_the_python_api_refuses_arguments_of_the_wrong_kind_before_loading(built, tmp_path):
     """A structure's path given first (as to ``awes-cosim run``), an observer not in a list or
     without an observer's methods, a plan function instead of Branches: a UsageError naming
