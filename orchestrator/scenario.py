@@ -78,6 +78,9 @@ def load(path: str | Path) -> list[Event]:
         text = path.read_text()
     except OSError as err:
         raise ScenarioError(f"{path}: cannot read scenario ({err.strerror})") from None
+    except UnicodeDecodeError:  # an .ssp archive given as the scenario, say
+        raise ScenarioError(f"{path}: not a scenario: not UTF-8 text (a TOML or JSON file of "
+                            "events)") from None
     try:
         data = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as err:

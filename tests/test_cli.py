@@ -558,15 +558,16 @@ def test_a_scenario_that_is_not_a_table_of_events_is_named(built, tmp_path):
      "event 1: time '10 s': must be a number of s (10, not \"10 s\")"),
     ("s.json", '{"events": [{"variable": "wind.mean_speed", "value": 9}]}',
      "event 1: needs 'time' (a number of s) and 'variable' ('component.variable'); no time"),
+    ("s.ssp", b"PK\x03\x04\x96\xff", "not a scenario: not UTF-8 text"),  # UnicodeDecodeError
 ])
 def test_scenario_input_that_would_be_ignored_is_refused(tmp_path, name, text, message):
     """What a scenario file says but a run would not do is refused, naming it: events given
     twice over, keys beside the events, a value on 'release', a time that is not a number
-    (true was taken as 1 s)."""
+    (true was taken as 1 s); a file that is not text (an .ssp given as the scenario)."""
     from orchestrator import scenario
 
     path = tmp_path / name
-    path.write_text(text)
+    path.write_bytes(text) if isinstance(text, bytes) else path.write_text(text)
     with pytest.raises(scenario.ScenarioError) as err:
         scenario.load(path)
     assert str(err.value).startswith(f"{path}: ") and message in str(err.value), str(err.value)
