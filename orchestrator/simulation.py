@@ -694,8 +694,13 @@ def simulate(options: RunOptions | None = None, observers: list[Observer] | None
         if opt.progress:
             obs.append(Progress())
         obs += observers or []
-        for o in obs:
-            o.start(master.columns, mopt.start_time, mopt.stop_time)
+        for k, o in enumerate(obs):
+            try:
+                o.start(master.columns, mopt.start_time, mopt.stop_time)
+            except BaseException:  # those started are finished (results.csv's file closed)
+                for started in obs[:k]:
+                    started.finish()
+                raise
         streaming = True  # results.csv is this run's from here on
         alt = master.columns.index("aircraft.altitude") if (
             opt.stop_on_ground and "aircraft.altitude" in master.columns) else None

@@ -1165,6 +1165,33 @@ def test_an_observer_error_mid_run_keeps_the_results_written(built: dict, tmp_pa
     assert json.loads((out / "summary.json").read_text())["error"] == "KeyError: 'aircraft.height'"
 
 
+def test_an_observer_error_at_start_finishes_the_observers_started(
+        built: dict, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """An observer whose start fails: simulate raises it, and the observers started before
+    it (results.csv's writer among them) are finished, so no file is left open."""
+    from orchestrator import simulation
+    from orchestrator.observers import CsvWriter
+
+    writers: list[CsvWriter] = []
+
+    class Writer(CsvWriter):
+        def __init__(self, *args: object, **kwargs: object) -> None:
+            super().__init__(*args, **kwargs)
+            writers.append(self)
+
+    class Broken(Observer):
+        def start(self, columns: list[str], t0: float, t1: float) -> None:
+            raise RuntimeError("no display")
+
+    monkeypatch.setattr(simulation, "CsvWriter", Writer)
+    with pytest.raises(RuntimeError, match="no display"):
+        simulate(stop_time=1.0, fault="none", out_dir=str(tmp_path / "r"), plots=False,
+                 progress=False, observers=[Broken()])
+    assert len(writers) == 1 and writers[0]._file is None  # finished: closed
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["status"] == "failed" and summary["error"] == "RuntimeError: no display"
+
+
 def test_a_run_refused_after_loading_its_fmus_frees_them(
         built: dict, monkeypatch: pytest.MonkeyPatch) -> None:
     """A --set value out of range is found once the FMUs are loaded, before the Master is
