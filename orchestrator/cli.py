@@ -174,10 +174,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .simulation import DEFAULT_VARIANT, RunOptions, simulate, variant_with_file
+    from .simulation import DEFAULT_VARIANT, RunOptions, UsageError, simulate, variant_with_file
 
     if args.variant is not None and args.structure:  # also the default variant, named
         raise variant_with_file(args.variant, args.structure)
+    if args.structure and not Path(args.structure).exists() and args.overrides \
+            and Path(args.structure).suffix.lower() not in (".ssp", ".ssd"):
+        raise UsageError(f"{args.structure}: no such file, taken as SSP_OR_SSD; a --set value "
+                         "with a space is one argument in quotes: --set "
+                         "'controller.elevator_trim=-4 deg'")
     opt = RunOptions(
         structure=args.structure,  # an empty --variant or --order (a shell variable not set)
         variant=DEFAULT_VARIANT if args.variant is None else args.variant,  # is refused

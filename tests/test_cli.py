@@ -122,6 +122,9 @@ def test_an_out_folder_that_cannot_be_written_is_one_line_before_any_work(built,
     (["--order", ""], "--order : no component ''"),  # ran the structure's order, as unset
     (["--scenario", "missing.toml"], "missing.toml: cannot read scenario"),
     (["missing.ssp"], "missing.ssp: no such file"),
+    (["--set", "controller.elevator_trim=-4", "deg"],  # the shell split '-4 deg' in two
+     "deg: no such file, taken as SSP_OR_SSD; a --set value with a space is one argument in "
+     "quotes: --set 'controller.elevator_trim=-4 deg'"),
     (["--set", "controller.elevator_trim=-5m"], "unit 'm' cannot be converted to 'rad'"),
     (["--set", "tether.n_nodes=0"],
      "--set tether.n_nodes=0: 0 is below the minimum of n_nodes, 1"),
