@@ -710,8 +710,11 @@ def convert(value: float, from_unit: str | None, to_unit: str | None, units: dic
     if from_unit == to_unit and (a is None or b is None or a == b):
         return value
     if a is None or b is None:
-        missing = from_unit if a is None else to_unit
-        raise SystemStructureError(f"{context}: unit '{missing}' is not defined")
+        missing, known = (from_unit, b) if a is None else (to_unit, a)
+        alike = sorted(n for n, u in units.items() if known is not None
+                       and u.exponents == known.exponents) if a is None else []
+        hint = f" (defined units convertible to {to_unit}: {', '.join(alike)})" if alike else ""
+        raise SystemStructureError(f"{context}: unit '{missing}' is not defined{hint}")
     if a.exponents != b.exponents:
         raise SystemStructureError(f"{context}: unit '{from_unit}' cannot be converted to "
                                    f"'{to_unit}'")

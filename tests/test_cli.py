@@ -126,6 +126,8 @@ def test_an_out_folder_that_cannot_be_written_is_one_line_before_any_work(built,
      "deg: no such file, taken as SSP_OR_SSD; a --set value with a space is one argument in "
      "quotes: --set 'controller.elevator_trim=-4 deg'"),
     (["--set", "controller.elevator_trim=-5m"], "unit 'm' cannot be converted to 'rad'"),
+    (["--set", "controller.elevator_trim=-4grad"], "--set controller.elevator_trim=-4grad: unit "
+     "'grad' is not defined (defined units convertible to rad: deg, rad)"),
     (["--set", "tether.n_nodes=0"],
      "--set tether.n_nodes=0: 0 is below the minimum of n_nodes, 1"),
     (["--set", "controller.elevation=100deg"],
