@@ -397,6 +397,16 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
         tmp.write_text(json.dumps(settings, indent=2) + "\n")
         tmp.replace(settings_file)
         bar = _Bar(len(todo), enabled=progress)
+
+        def describe() -> list[dict]:  # campaign_summary.json and campaign.png of the table
+            rows = [done[i] for i in sorted(done)]  # what campaign.csv holds, beyond --runs too
+            summary = out / ".campaign_summary.json.tmp"
+            summary.write_text(json.dumps(summarize_campaign(
+                rows, wind_min, wind_max, fault_value_max=fault_value_max), indent=2) + "\n")
+            summary.replace(out / "campaign_summary.json")
+            plot_campaign(rows, out, no_aftc_too, (wind_min, wind_max), fault_value_max)
+            return rows
+
         with table.open("a", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
             if new_file:
@@ -424,16 +434,18 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                         done[row["run"]] = {k: _cell(row.get(k)) for k in FIELDS}
                         bar.step()
                 except ClusterLost as err:  # the rows so far are in the table: say so
+                    bar.close()
+                    describe()
                     have = sum(i < runs for i in done)
                     raise ClusterLost(f"{err}; {have} of {runs} rows done in {table}: the same "
                                       "command resumes the campaign on a cluster with workers"
                                       ) from None
+                except KeyboardInterrupt:  # Ctrl-C, a batch job's SIGTERM: the rows so far
+                    bar.close()
+                    describe()
+                    raise
         bar.close()
-        rows = [done[i] for i in sorted(done)]  # what campaign.csv holds, also beyond --runs
-        plot_campaign(rows, out, no_aftc_too, (wind_min, wind_max), fault_value_max)
-        (out / "campaign_summary.json").write_text(json.dumps(summarize_campaign(
-            rows, wind_min, wind_max, fault_value_max=fault_value_max), indent=2) + "\n")
-    return rows
+        return describe()
 
 
 @contextlib.contextmanager
@@ -671,8 +683,13 @@ def plot_campaign(rows: list[dict], out: Path, no_aftc_too: bool,
     for ax in axes:
         ax.grid(alpha=0.3)
     axes[1].legend(handles=handles, fontsize=8)
-    fig.savefig(out / "campaign.png", dpi=110)
-    plt.close(fig)
+    tmp = out / ".campaign.png.tmp"  # a signal while it is written leaves no half a plot
+    try:
+        fig.savefig(tmp, dpi=110, format="png")
+        tmp.replace(out / "campaign.png")
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -876,10 +876,11 @@ def test_a_signal_stops_a_run_between_steps_with_its_results(built, tmp_path, si
 
 
 def test_a_stopped_campaign_keeps_its_rows_and_leaves_no_files(built, tmp_path):
-    """SIGTERM to a campaign while its Dask workers run tasks (they are killed, so no exit
-    handler runs in them): exit 143, the finished rows kept, and no system copy or extracted FMU
-    left in the temporary folder (they live in the workers' Dask directories). 50 s runs, so
-    that one loop period from any fault after 20 s ends within them (else the row says so)."""
+    """SIGTERM to a campaign while its Dask workers run tasks (they are killed, so no exit handler
+    runs in them): exit 143, the finished rows kept with campaign_summary.json and campaign.png
+    describing them, and no system copy or extracted FMU left in the temporary folder (they live in
+    the workers' Dask directories). 50 s runs, so that one loop period from any fault after 20 s
+    ends within them (else the row says so)."""
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     out = tmp_path / "c"
@@ -898,6 +899,10 @@ def test_a_stopped_campaign_keeps_its_rows_and_leaves_no_files(built, tmp_path):
         f"awes-cosim: terminated (SIGTERM): {len(rows)} row{'s' * (len(rows) != 1)} in "
         f"{table}; the same command again resumes the campaign")
     assert 1 <= len(rows) < 8 and all(r["status"] == "completed" for r in rows)
+    summary = json.loads((out / "campaign_summary.json").read_text())  # of the rows so far
+    assert (summary["rows"], summary["completed"]) == (len(rows), len(rows))
+    assert (out / "campaign.png").stat().st_size > 10_000
+    assert not list(out.glob("*.tmp"))
     time.sleep(2.0)  # the nannies remove their workers' folders as they stop
     left = [p.relative_to(tmp) for p in tmp.rglob("*") if p.name.startswith("awes_")]
     assert (tmp / "dask-scratch-space").exists()  # the workers did use this folder
