@@ -303,9 +303,10 @@ def _document(fmu: Path, package: Path, aero: bool) -> None:
 
     import fmpy
 
-    from . import __version__
+    from . import __version__, ssp
+    from .master import read_description
 
-    md = fmpy.read_model_description(str(fmu), validate=False)
+    md = read_description(fmu)  # with the VendorAnnotations: which min="0" exclude 0
     modules = [m for m in sorted(package.glob("*.py")) if m.name != "__init__.py"]
     shared = set()  # the shared physics its modules import (common/<name>.py)
     for module in modules:
@@ -327,10 +328,15 @@ def _document(fmu: Path, package: Path, aero: bool) -> None:
         notes.append(package.parent / "common" / "data" / "aero_default.md")
     for note in notes:
         sections.append((note.name, note.read_text()))
+    def low(v: fmpy.model_description.ScalarVariable) -> str:
+        if getattr(v, "min", None) is None:
+            return ""
+        return f"{v.min} (excluded)" if ssp.above_zero(v) else str(v.min)
+
     rows = "\n".join(
         "<tr>" + "".join(f"<td>{html.escape(str(x))}</td>" for x in (
             v.name, v.causality, v.variability or "", v.type, v.unit or "",
-            "" if v.start is None else v.start, "" if getattr(v, "min", None) is None else v.min,
+            "" if v.start is None else v.start, low(v),
             "" if getattr(v, "max", None) is None else v.max, v.description or "")) + "</tr>"
         for v in md.modelVariables)
     body = "\n".join(f"<h2>{html.escape(title)}</h2>\n<pre>{html.escape(text)}</pre>"
@@ -343,11 +349,12 @@ def _document(fmu: Path, package: Path, aero: bool) -> None:
         md.generationTool or "")}. It runs CPython inside the host: the target needs Python 3.11
 with numpy (the FMU bundles its own code, pythonfmu and data). Equation numbers refer to the
 paper <i>Fault Tolerant Flight Control for the Traction Phase of Pumping Airborne Wind Energy
-Systems</i>. Parameters outside their min/max make fmi2EnterInitializationMode fail with a
-message naming them. The FMU's state can be saved, restored and serialized
-(fmi2GetFMUstate, fmi2SetFMUstate, fmi2SerializeFMUstate, ...): a restored instance continues
-exactly as the one the state was taken of. A serialized state is a Python pickle: restore it
-only into this build of the FMU, and only from a source you trust.</p>
+Systems</i>. Parameters outside their min/max (a min marked excluded:
+the value must be above it) make fmi2EnterInitializationMode fail with a message naming them.
+The FMU's state can be saved, restored and serialized (fmi2GetFMUstate, fmi2SetFMUstate,
+fmi2SerializeFMUstate, ...): a restored instance continues exactly as the one the state was
+taken of. A serialized state is a Python pickle: restore it only into this build of the FMU,
+and only from a source you trust.</p>
 {body}
 <h2>Variables</h2>
 <table border="1" cellspacing="0" cellpadding="3">

@@ -206,6 +206,53 @@ def test_each_fmu_documents_itself_for_other_tools(built, name):
 
 
 @pytest.mark.parametrize("name", NAMES)
+def test_the_documented_range_excludes_zero_where_the_fmu_does(built, name):
+    """The variable table's min says '0 (excluded)' for a parameter that must be above 0
+    (min="0" and VendorAnnotations aboveZero), as the FMU refuses 0 there; every other cell is
+    the model description's attribute as written."""
+    import html
+    import zipfile
+    from html.parser import HTMLParser
+
+    from orchestrator import ssp
+    from orchestrator.master import read_description
+
+    class Table(HTMLParser):
+        def __init__(self) -> None:
+            super().__init__()
+            self.rows: list[list[str]] = []
+            self.cell = False
+
+        def handle_starttag(self, tag: str, attrs: list) -> None:
+            if tag == "tr":
+                self.rows.append([])
+            elif tag == "td":
+                self.rows[-1].append("")
+            self.cell = tag == "td"
+
+        def handle_endtag(self, tag: str) -> None:
+            self.cell = False
+
+        def handle_data(self, data: str) -> None:
+            if self.cell:
+                self.rows[-1][-1] += data
+
+    fmu = built[f"fmu:{name}"]
+    with zipfile.ZipFile(fmu) as zf:
+        page = zf.read("documentation/index.html").decode()
+    table = Table()
+    table.feed(page)
+    rows = {r[0]: r for r in table.rows if r}
+    md = read_description(fmu)
+    assert any(ssp.above_zero(v) for v in md.modelVariables)
+    for v in md.modelVariables:
+        low = "" if v.min is None else f"{v.min} (excluded)" if ssp.above_zero(v) else v.min
+        assert rows[v.name] == [v.name, v.causality, v.variability, v.type, v.unit or "",
+                                v.start or "", low, v.max or "", v.description or ""], v.name
+    assert "must be above it" in html.unescape(page)
+
+
+@pytest.mark.parametrize("name", NAMES)
 def test_each_fmu_simulates_alone(built, name):
     """fmpy.simulate_fmu runs each FMU for 2 s with its default inputs and parameters."""
     res = fmpy.simulate_fmu(str(built[f"fmu:{name}"]), stop_time=2.0, step_size=0.01,
