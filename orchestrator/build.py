@@ -31,11 +31,17 @@ import zipfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 # Import the installed pythonfmu before any FMU runs in this process: a pythonfmu FMU imports
 # "pythonfmu" from its own resources when the name is not taken yet, and a builder imported from
 # there has no binaries and would build FMUs without them.
 import pythonfmu
+
+if TYPE_CHECKING:
+    from lxml import etree
+
+    from . import ssp
 
 REPO = Path(__file__).resolve().parent.parent
 FMU_SOURCE = REPO / "fmus"
@@ -401,10 +407,12 @@ def parameter_sets_in_fmu_units(ssd: Path, fmu_dir: Path) -> dict[str, bytes]:
     from .master import read_description
 
     resolved: dict[tuple[str, int], tuple[float, str | None]] = {}
+    defined: dict[tuple[str, int], ssp.Unit] = {}  # the written unit, as its FMU defines it
     with ssp.read(ssd, fmu_dirs=[fmu_dir]) as structure:
         ssp.check(structure, {n: read_description(c.path)
                               for n, c in structure.components.items()})
         for comp in structure.components.values():
+            units = structure.units_of(comp.name)
             for par in comp.parameters.values():
                 if par.mapped_by:  # its value is transformed when read: the file keeps it
                     continue
@@ -414,12 +422,15 @@ def parameter_sets_in_fmu_units(ssd: Path, fmu_dir: Path) -> dict[str, bytes]:
                     raise ssp.SystemStructureError(
                         f"{par.origin}: parameter '{par.name}' is bound to FMUs that need it in "
                         "different units; give each its own parameter set")
+                if par.unit in units:
+                    defined.setdefault((label, int(line)), units[par.unit])
     out = {}
     for ref in ssp.referenced_files(ssd):
         if not ref.endswith(".ssv"):
             continue
         path = ssd.parent / ref
         lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
+        needed: dict[str, ssp.Unit] = {}
         for el in etree.parse(str(path)).getroot().iterfind("ssv:Parameters/ssv:Parameter",
                                                              ssp.NS):
             real = el.find("ssv:Real", ssp.NS)
@@ -435,8 +446,42 @@ def parameter_sets_in_fmu_units(ssd: Path, fmu_dir: Path) -> dict[str, bytes]:
             written = re.sub(r'\bunit="[^"]*"', "" if unit is None else f'unit="{unit}"',
                              re.sub(r'\bvalue="[^"]*"', f'value="{float(value)!r}"', tag[0]))
             lines[k] = lines[k][:tag.start()] + written + lines[k][tag.end():]
+            if key in defined:
+                needed.setdefault(defined[key].name, defined[key])
+        _define_units(lines, etree.parse(str(path)).getroot(), needed)
         out[ref] = "".join(lines).encode("utf-8")
     return out
+
+
+def _define_units(lines: list[str], root: etree._Element, needed: dict[str, ssp.Unit]) -> None:
+    """Add to a parameter set's lines the ssc:Unit of each unit in ``needed`` that its Units do
+    not define (SSP 1.0: a value's unit is defined in the file of the value), after its
+    parameters, so every parameter keeps its line."""
+    from xml.sax.saxutils import quoteattr
+
+    from . import ssp
+
+    have = {u.get("name") for u in root.iterfind("ssv:Units/ssc:Unit", ssp.NS)}
+    new = []
+    for name, unit in sorted(needed.items()):
+        if name not in have:
+            attrs = "".join(f' {b}="{e}"' for b, e in zip(ssp._BASE, unit.exponents, strict=False)
+                            if e)
+            attrs += "" if unit.factor == 1.0 else f' factor="{unit.factor!r}"'
+            attrs += "" if unit.offset == 0.0 else f' offset="{unit.offset!r}"'
+            new.append(f"    <ssc:Unit name={quoteattr(name)}><ssc:BaseUnit{attrs}/></ssc:Unit>\n")
+    if not new:
+        return
+    units = root.find("ssv:Units", ssp.NS)
+    if units is None:  # a Units element of its own, before any Annotations
+        new = ["  <ssv:Units>\n", *new, "  </ssv:Units>\n"]
+    close = "</ssv:Units>" if units is not None else (
+        "<ssv:Annotations" if root.find("ssv:Annotations", ssp.NS) is not None
+        else "</ssv:ParameterSet>")
+    k = next((i for i in range(len(lines) - 1, -1, -1) if close in lines[i]), None)
+    if k is None or lines[k].split(close)[0].strip():
+        raise ValueError(f"{root.base}: write {close} on a line of its own")
+    lines[k:k] = new
 
 
 def pack_ssp(ssd: Path, fmu_dir: Path, dest: Path) -> Path:

@@ -803,6 +803,28 @@ def test_the_archive_has_every_value_in_its_fmus_unit(built, variant):
     assert converted >= 12  # the deg, deg/s and rpm values of the source
 
 
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_every_unit_an_archived_parameter_set_uses_is_defined_in_it(built, variant):
+    """SSP 1.0: a value's unit references a unit definition in the Units of its own file. The
+    archive writes rad and rad/s where the source wrote deg and rpm (and the source leaves SI
+    units such as kg to the FMUs); every unit of an archived .ssv is defined there, as its FMU
+    variable defines it, and the file still validates."""
+    from lxml import etree
+
+    with zipfile.ZipFile(built[f"ssp:{variant}"]) as zf:
+        sets = [n for n in zf.namelist() if n.endswith(".ssv")]
+        assert sets
+        for name in sets:
+            root = etree.fromstring(zf.read(name))
+            defined = {u.get("name"): u for u in root.iterfind("ssv:Units/ssc:Unit", ssp.NS)}
+            used = {r.get("unit") for r in root.iterfind(".//ssv:Real", ssp.NS)} - {None}
+            assert used <= set(defined), (name, sorted(used - set(defined)))
+            assert ssp._schema("SystemStructureParameterValues.xsd").validate(root), name
+        controller = etree.fromstring(zf.read("parameters/controller.ssv"))
+    rad_s = controller.find("ssv:Units/ssc:Unit[@name='rad/s']/ssc:BaseUnit", ssp.NS)
+    assert dict(rad_s.attrib) == {"rad": "1", "s": "-1"}
+
+
 def test_the_archive_runs_in_libcosim_as_in_this_masters_jacobi(built):
     """libcosim (DNV / Open Simulation Platform), an FMI master that shares no code with this
     one, runs build/ssp/SystemStructure.ssp with its own SSP loader and fixed-step algorithm.
