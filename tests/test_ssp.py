@@ -825,6 +825,31 @@ def test_every_unit_an_archived_parameter_set_uses_is_defined_in_it(built, varia
     assert dict(rad_s.attrib) == {"rad": "1", "s": "-1"}
 
 
+def test_every_unit_a_source_file_uses_is_defined_in_it_as_the_fmus_define_it(built):
+    """SSP 1.0: a connector's or a parameter value's unit references a unit definition in the
+    Units of its own file (.ssd or .ssv); every source file of ssp/ defines each unit it uses,
+    with the exponents, factor and offset of the FMUs' definition of that name."""
+    from lxml import etree
+
+    from orchestrator.build import SSP_SOURCE
+    from orchestrator.master import read_description
+
+    fmu = {}
+    for key, path in built.items():
+        if key.startswith("fmu:"):
+            fmu.update(ssp.fmu_units(read_description(path)))
+    files = sorted(SSP_SOURCE.glob("*.ssd")) + sorted(SSP_SOURCE.glob("parameters/*.ssv"))
+    assert len(files) >= 8
+    for path in files:
+        root = etree.parse(str(path)).getroot()
+        defined = {u.get("name"): ssp.unit_from_element(u)
+                   for u in root.iterfind(".//ssc:Unit", ssp.NS)}
+        used = {e.get("unit") for e in root.iter() if e.get("unit")}
+        assert used <= set(defined), (path.name, sorted(used - set(defined)))
+        for name in used:
+            assert name not in fmu or defined[name] == fmu[name], (path.name, name)
+
+
 def test_the_archive_runs_in_libcosim_as_in_this_masters_jacobi(built):
     """libcosim (DNV / Open Simulation Platform), an FMI master that shares no code with this
     one, runs build/ssp/SystemStructure.ssp with its own SSP loader and fixed-step algorithm.
