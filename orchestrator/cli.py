@@ -153,7 +153,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks and FMU logs")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    b = sub.add_parser("build", help="build all FMUs and .ssp archives into build/")
+    b = sub.add_parser("build", help="build all FMUs and .ssp archives into build/",
+                       description="Build the five FMUs (DIR/fmus/) and an .ssp archive of each "
+                       "ssp/*.ssd (DIR/ssp/), with DIR/manifest.json recording what they were "
+                       "built from. A folder up to date with its sources is left as it is; run, "
+                       "paper and campaign build the default build/ first when it is not.")
     b.add_argument("--out", metavar="DIR", help="build folder (default build/)")
     b.add_argument("--force", action="store_true",
                    help="build even when the folder is up to date with its sources")
@@ -321,6 +325,11 @@ def main(argv: list[str] | None = None) -> int:
                 "campaign": campaign.run_command}
     restore = _on_sigterm(Terminated)
     try:
+        if getattr(args, "out", None) is not None and not args.out.strip():  # "$DIR" unset
+            from .simulation import UsageError
+
+            raise UsageError("--out : an empty folder name (the default is used only when "
+                             "--out is not given)")
         return handlers[args.command](args)
     except BrokenPipeError:  # the reader of a pipe (`| head`) has what it wanted
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

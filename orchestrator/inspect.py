@@ -56,6 +56,15 @@ def _range(v: ScalarVariable) -> str:
     return "" if hi is None else f"<= {float(hi):.6g}"
 
 
+def _master_text(settings: dict[str, str]) -> str:
+    """The structure's master annotation as a phrase: 'step 0.01 s, gauss-seidel, order a b'."""
+    if not settings:
+        return "defaults"
+    known = {"stepSize": "step {} s", "algorithm": "{}", "order": "order {}"}
+    return ", ".join([known[k].format(settings[k]) for k in known if k in settings]
+                     + [f"{k} {v}" for k, v in settings.items() if k not in known])
+
+
 def inspect_path(path: Path) -> str:
     """A human-readable listing of an FMU or a system structure."""
     if not path.exists():
@@ -65,8 +74,9 @@ def inspect_path(path: Path) -> str:
     with ssp.read(path, fmu_dirs=[BUILD_DIR / "fmus"]) as s:
         mds = {n: read_description(c.path) for n, c in s.components.items()}
         ssp.check(s, mds)
-        out = [f"system '{s.name}' ({path})", f"  master: {s.master or 'defaults'}; "
-               f"experiment {s.start_time} s to {s.stop_time} s", "", "components:"]
+        stop = "no stop time" if s.stop_time is None else f"{s.stop_time:g} s"
+        out = [f"system '{s.name}' ({path})", f"  master: {_master_text(s.master)}; "
+               f"experiment {s.start_time:g} s to {stop}", "", "components:"]
         for name, c in s.components.items():
             md = mds[name]
             n_in = sum(v.causality == "input" for v in md.modelVariables)

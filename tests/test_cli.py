@@ -248,6 +248,19 @@ def test_bad_counts_and_times_are_refused_before_any_work(built, tmp_path, args,
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("command", [["run", "--stop-time", "0.1"], ["paper"],
+                                     ["campaign", "--runs", "1"], ["build"]])
+def test_an_empty_out_is_refused_not_the_current_folder(tmp_path, command):
+    """--out "" (a shell variable not set): one line, exit code 2, nothing written in the
+    current folder, where paper and campaign wrote their files (saying 'in /') and run and
+    build used their default folder."""
+    out = cli(*command, "--out", "", cwd=tmp_path)
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.strip() == ("awes-cosim: error: --out : an empty folder name (the default "
+                                  "is used only when --out is not given)")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_replace_runs_the_system_with_another_fmu(built, ideal_winch, tmp_path):
     """--replace winch=variant.fmu: the variant's code runs in the closed loop (the reel-out
     speed equals its reference after every step, where the built winch lags it by tau_w)."""
