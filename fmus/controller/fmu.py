@@ -1,4 +1,11 @@
-"""Controller FMU: traction guidance, fault detection and rotor recovery (section 3)."""
+"""Controller FMU: traction guidance, fault detection and rotor recovery (section 3).
+
+A flight computer sampled every ``period`` (10 ms): a doStep that starts at or after the next
+sample instant takes a sample of the inputs and updates the outputs, which then hold until the
+next sample. A communication step longer than ``period`` is refused (fmi2Discard, with the
+message "communication step ... exceeds the control period ..."): a master must step it at
+``period`` or less (DefaultExperiment stepSize).
+"""
 
 from __future__ import annotations
 
