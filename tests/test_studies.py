@@ -243,8 +243,8 @@ def test_a_campaign_whose_scheduler_is_lost_stops_in_one_line_keeping_its_rows(
     its summary as rows that did not complete and ended with a progress line of all rows
     done, after Dask's log of its failed reconnection. Now it stops at once with one line
     saying the scheduler was lost and how many rows it kept, Dask's log of the reconnection
-    it cuts short left out; the table holds only the finished row, and a resume on a new
-    scheduler computes only the other."""
+    it cuts short left out; the table holds only the finished row, and the summary describes
+    it alone; a resume on a new scheduler computes only the other."""
     import logging
 
     from orchestrator import parallel
@@ -277,7 +277,8 @@ def test_a_campaign_whose_scheduler_is_lost_stops_in_one_line_keeping_its_rows(
     with (out / "campaign.csv").open() as f:
         kept = list(csv.DictReader(f))
     assert [r["status"] for r in kept] == ["completed"]
-    assert not (out / "campaign_summary.json").exists()
+    summary = json.loads((out / "campaign_summary.json").read_text())  # of the kept row alone
+    assert (summary["rows"], summary["completed"], summary["failed"]) == (1, 1, 0)
     logs: list[str] = []  # on a new scheduler (a LocalCluster's): only the other row
     rows = run_campaign(out, 2, workers=1, seed=7, stop_time=40.0, fault_after=20.0,
                         progress=False, log=logs.append)
