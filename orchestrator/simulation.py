@@ -593,6 +593,13 @@ def _run_options(call: str, options: object, kwargs: dict[str, Any]) -> RunOptio
         raise UsageError(f"{call}(options={options!r}): expected a RunOptions or None (a "
                          "structure file is given as structure=...)")
     opt = options or RunOptions()
+    names = [f.name for f in fields(RunOptions)]
+    unknown = [k for k in kwargs if k not in names]
+    if unknown:  # as the CLI suggests an option
+        near = difflib.get_close_matches(unknown[0], names, n=1)
+        raise UsageError(f"{call}({unknown[0]}=...): no such option"
+                         + (f" (did you mean {near[0]}?)" if near else "")
+                         + "; the options are the fields of RunOptions")
     return RunOptions(**{**asdict(opt), **kwargs}) if kwargs else opt
 
 

@@ -642,8 +642,9 @@ def test_paths_given_as_path_objects_reach_summary_json_as_text(built, tmp_path)
 
 def test_the_python_api_refuses_arguments_of_the_wrong_kind_before_loading(built, tmp_path):
     """A structure's path given first (as to ``awes-cosim run``), an observer not in a list or
-    without an observer's methods, a plan function instead of Branches: a UsageError naming
-    the argument, not an AttributeError, and no failed run folder."""
+    without an observer's methods, a plan function instead of Branches, a misspelt option: a
+    UsageError naming the argument, not an AttributeError or TypeError, and no failed run
+    folder."""
     from orchestrator.observers import Recorder
     from orchestrator.simulation import Branches, UsageError, open_system
 
@@ -658,6 +659,10 @@ def test_the_python_api_refuses_arguments_of_the_wrong_kind_before_loading(built
             (lambda: simulate(**kw, observers=[object()]),
              r"<object object at .*> is not an observer \(it has no start, update, finish"),
             (lambda: simulate(**kw, branches=lambda r: []), r"expected a Branches"),
+            (lambda: simulate(windd=12.0), r"simulate\(windd=\.\.\.\): no such option \(did "
+             r"you mean wind\?\); the options are the fields of RunOptions"),
+            (lambda: open_system(xyz=1).__enter__(), r"open_system\(xyz=\.\.\.\): no such "
+             r"option; the options"),
             (lambda: simulate(**kw, branches=Branches(lambda r: []), keep_files=False),
              None)):
         if message is None:  # a Branches is taken
