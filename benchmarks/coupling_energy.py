@@ -8,12 +8,15 @@ over a step (zero-order hold) with moving it along the aircraft's velocity, for 
 Jacobi, at 10 ms and 5 ms; then the extrapolated Gauss-Seidel coupling at 10 to 1.25 ms with the
 tether's own sub-step held, to show the drift converging with the step; then the tether's mean
 force over the step (tether.average_force) at 10 ms by sub-step. Prints the energy change over
-60 s relative to the initial kinetic energy of the aircraft (about 2 min in all).
+60 s relative to the initial kinetic energy of the aircraft (about 2 min in all). ``--case``
+runs one Gauss-Seidel, end-extrapolated case instead: the step and the tether sub-steps.
 
-    python benchmarks/coupling_energy.py
+    python benchmarks/coupling_energy.py [--case STEP_MS,SUBSTEPS]
 """
 
 from __future__ import annotations
+
+import argparse
 
 import numpy as np
 
@@ -47,7 +50,29 @@ def drift(step: float, algorithm: str = "gauss-seidel", extrapolate: bool = True
     return (e[-1] - e[0]) / ke0, np.abs(e - e[0]).max() / ke0
 
 
+def _case(text: str) -> tuple[float, int]:
+    step_ms, _, substeps = text.partition(",")
+    try:
+        step, n = float(step_ms) / 1000.0, int(substeps or 1)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected STEP_MS,SUBSTEPS") from None
+    if not (step > 0.0 and n >= 1):
+        raise argparse.ArgumentTypeError(f"{text!r}: the step must be above 0, substeps >= 1")
+    return step, n
+
+
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--case", type=_case, metavar="STEP_MS,SUBSTEPS",
+                        help="one Gauss-Seidel, end-extrapolated run, e.g. 1.25,8")
+    args = parser.parse_args()
+    if args.case is not None:
+        step, n = args.case
+        de, worst = drift(step, substeps=n)
+        print(f"gauss-seidel, end extrapolated, {step * 1000:g} ms, {n} tether sub-step"
+              f"{'s' * (n > 1)} ({step * 1000 / n:.4g} ms): dE(60 s)/KE0 {de:+.2e}, "
+              f"max |dE|/KE0 {worst:.2e}")
+        return
     print("aircraft end held or extrapolated, one tether sub-step per communication step (the "
           "system's)")
     print(f"{'algorithm':13s} {'end motion':12s} {'step':>6s} {'dE(60 s)/KE0':>13s} "

@@ -8,8 +8,11 @@ the run, how far the aircraft's position and the ground tether force move when t
 halved, and the ratio of successive changes (2 for first order), for the aircraft end of the
 tether extrapolated (the system's setting) and held, and for the tether publishing the mean force
 over the step (tether.average_force) instead of its value at the end of the step.
+``--converged`` prints instead how far the aircraft ends from a converged run (mean force,
+0.3125 ms, one tether sub-step per step) in the system's own settings (one sub-step per
+communication step) and a few others (about 2 min).
 
-    python benchmarks/step_convergence.py [--stop-time 20]
+    python benchmarks/step_convergence.py [--stop-time 20] [--converged]
 """
 
 from __future__ import annotations
@@ -25,11 +28,13 @@ STEPS = (0.01, 0.005, 0.0025, 0.00125, 0.000625)
 SUBSTEP = 0.000625  # s, the tether's ROS2 step in every run
 
 
-def final_state(step: float, stop_time: float, extrapolate: bool,
-                average: bool) -> tuple[np.ndarray, float]:
-    """Aircraft position (m, frame A) and ground tether force (N) at ``stop_time``."""
+def final_state(step: float, stop_time: float, extrapolate: bool, average: bool,
+                substeps: int | None = None) -> tuple[np.ndarray, float]:
+    """Aircraft position (m, frame A) and ground tether force (N) at ``stop_time``; the
+    tether's sub-step held at SUBSTEP unless ``substeps`` is given."""
+    n = max(1, round(step / SUBSTEP)) if substeps is None else substeps
     r = simulate(fault="none", stop_time=stop_time, step=step,
-                 overrides=[f"tether.substeps={round(step / SUBSTEP)}",
+                 overrides=[f"tether.substeps={n}",
                             f"tether.extrapolate_end={extrapolate}",
                             f"tether.average_force={average}"],
                  plots=False, progress=False, keep_files=False)
@@ -44,7 +49,12 @@ def final_state(step: float, stop_time: float, extrapolate: bool,
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stop-time", type=float, default=20.0)
+    parser.add_argument("--converged", action="store_true",
+                        help="distances from a converged run instead of the halving tables")
     args = parser.parse_args()
+    if args.converged:
+        converged(args.stop_time)
+        return
     for extrapolate, average in ((True, False), (False, False), (True, True)):
         print(f"\naircraft end {'extrapolated' if extrapolate else 'held (ZOH)'}, force "
               f"{'mean over the step' if average else 'at the end of the step'}, "
@@ -68,6 +78,20 @@ def main() -> None:
                 changes = (dp, df)
             print(f"{row} {wall:9.1f}", flush=True)
             before = now
+
+
+def converged(stop_time: float) -> None:
+    """Distance of the aircraft's position at ``stop_time`` from a converged run."""
+    ref = final_state(0.0003125, stop_time, True, True, substeps=1)[0]
+    print(f"aircraft position after {stop_time:g} s: distance from a converged run (mean force, "
+          "0.3125 ms, one tether sub-step)")
+    print(f"{'tether output':>22s} {'step':>7s} {'substeps':>8s} {'distance (m)':>13s}")
+    for average, step, n in ((False, 0.01, 1), (False, 0.01, 4), (False, 0.005, 1),
+                             (True, 0.01, 1), (True, 0.01, 4), (True, 0.000625, 1)):
+        d = float(np.linalg.norm(final_state(step, stop_time, True, average, substeps=n)[0]
+                                 - ref))
+        output = "mean over the step" if average else "end of the step"
+        print(f"{output:>22s} {step * 1000:5.3g}ms {n:8d} {d:13.4f}", flush=True)
 
 
 if __name__ == "__main__":
