@@ -15,6 +15,9 @@ tables:
    the first 3 s after detection and its median peak per loop-half afterwards, the largest rotor
    yaw moment, and the share of steps after detection in each saturation case of Fig 7.
 
+After the first table, a line for each AFTC run that reaches the ground (none with the default
+data): when, and how long after the fault.
+
     python docs/aftc_breakdown.py                                  # about 30 s
     python docs/aftc_breakdown.py --set aircraft.motor_tau=0.02    # a variant (all runs)
     python docs/aftc_breakdown.py --prototype-rates                # findings.md's C_lr, C_np, C_nr
@@ -139,6 +142,11 @@ def report(overrides: list[str]) -> None:
               f"{dev['radial'][k]:.1f} / {dev['cross'][k]:.1f} | {extra:.1f} |")
         t_det = r.summary["fault_detected_time_s"]
         windows[p] = (t_det + 1.0, tf + period)
+    for label, p in POINTS:  # none with the default data
+        contact = runs[p].summary.get("ground_contact_time_s")
+        if contact is not None:
+            print(f"\npoint {label} {p}: the AFTC run reaches the ground at {contact:.2f} s, "
+                  f"{contact - times[p]:.1f} s after the fault")
 
     print("\n| point | run | airspeed (m/s) | alpha (deg) | beta (deg) | C_L | rotor thrust (N) "
           "| ground tether force (N) | reel-out (m/s) | loop rate (rad/s) | radius (m) |")
