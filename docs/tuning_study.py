@@ -97,7 +97,16 @@ def yaw_loop(k_r: float, aero: AeroData, airspeed: float = 39.3, alpha_deg: floa
 
 
 def yaw_loops() -> None:
-    """The yaw-rate loop for Table 3's K_r and larger gains, for both data sets."""
+    """The yaw-rate loop for Table 3's K_r and larger gains, for both data sets, at
+    :func:`yaw_loop`'s flight condition, measured again here from the reference run."""
+    r = simulate(fault="none", stop_time=35.0, plots=False, progress=False, keep_files=False)
+    res = r.results
+    window = (res["time"] >= 15.0) & (res["time"] <= 35.0)
+    mean = {k: float(np.mean(res[f"aircraft.{k}"][window])) for k in ("airspeed", "alpha",
+                                                                       "altitude")}
+    print(f"flight condition used: 39.3 m/s, alpha 7.8 deg, 115 m; the reference run's mean from "
+          f"15 s to 35 s: {mean['airspeed']:.2f} m/s, alpha {math.degrees(mean['alpha']):.2f} "
+          f"deg, {mean['altitude']:.1f} m\n")
     print("| data set | K_r (s) | crossover (rad/s) | phase margin (deg) |")
     print("|---|---|---|---|")
     for name in ("aero_default.json", "aero_body_axes.json"):
