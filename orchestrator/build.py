@@ -109,7 +109,7 @@ GUID_NAMESPACE = uuid.uuid5(uuid.NAMESPACE_URL, "urn:awes-cosim:fmu")
 
 
 @contextlib.contextmanager
-def _replacing(target: Path, suffix: str = ".tmp") -> Iterator[Path]:
+def replacing(target: Path, suffix: str = ".tmp") -> Iterator[Path]:
     """A new temporary file beside ``target``, named for this writer alone, to write; moved
     onto ``target`` complete (os.replace) when the block ends, removed if it raises. A reader
     sees the old file or the new one, never a part of either."""
@@ -229,7 +229,7 @@ def rotor_table_file(cache_dir: Path, source: Path = FMU_SOURCE) -> Path:
 
     path = cache_dir / f"rotor_tables_{rotor_table_key(source)}.npz"
     if not path.exists():
-        with _replacing(path, suffix=".tmp.npz") as tmp:  # numpy adds .npz to other names
+        with replacing(path, suffix=".tmp.npz") as tmp:  # numpy adds .npz to other names
             if source.resolve() == FMU_SOURCE.resolve():
                 build_tables(RotorParams()).save(tmp)
             else:
@@ -281,7 +281,7 @@ def build_fmu(spec: FmuSpec, dest: Path, cache_dir: Path | None = None,
             _forget(entry, alias)
         _document(staged, source / spec.package, spec.rotor_tables)
         target = dest / f"{spec.name}.fmu"
-        with _replacing(target) as tmp:
+        with replacing(target) as tmp:
             shutil.copyfile(staged, tmp)
     return target
 
@@ -495,7 +495,7 @@ def pack_ssp(ssd: Path, fmu_dir: Path, dest: Path) -> Path:
 
     sets = parameter_sets_in_fmu_units(ssd, fmu_dir)
     target = dest / f"{ssd.stem}.ssp"
-    with _replacing(target) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+    with replacing(target) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.write(ssd, "SystemStructure.ssd")
         for ref in referenced_files(ssd):
             if ref in sets:
@@ -642,7 +642,7 @@ def build_all(build_dir: Path | None = None, force: bool = False) -> Built:
             for old in (build_dir / "ssp").glob("*.ssp"):  # of an .ssd since removed or renamed
                 if old not in current:
                     old.unlink(missing_ok=True)
-            with _replacing(build_dir / MANIFEST) as tmp:
+            with replacing(build_dir / MANIFEST) as tmp:
                 tmp.write_text(json.dumps(inputs, indent=1, sort_keys=True) + "\n",
                                encoding="utf-8")
         return Built(**build_outputs(build_dir), reason=reason)

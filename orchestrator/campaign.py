@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .build import replacing
 from .cli import add_cluster_options, add_study_options, add_timeout_option, positive
 from .parallel import (
     ClusterError,
@@ -235,12 +236,10 @@ def _read_done(path: Path, rewrite: bool = True) -> dict[int, dict]:
     for r in kept.values():
         r.setdefault("fault_value_deg", "0")  # a table of a version that stuck it at 0 only
     if rewrite and (len(kept) < len(rows) or cut or reader.fieldnames != FIELDS):
-        tmp = path.with_suffix(".csv.tmp")
-        with tmp.open("w", newline="") as f:
+        with replacing(path) as tmp, tmp.open("w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
             writer.writeheader()
             writer.writerows(kept[i] for i in sorted(kept))
-        tmp.replace(path)
     return kept
 
 
@@ -393,17 +392,15 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
         todo = [i for i in range(runs) if i not in done]
         if not new_file:  # said once this campaign holds the folder
             log(resume_line(table, runs, done))
-        tmp = settings_file.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(settings, indent=2) + "\n")
-        tmp.replace(settings_file)
+        with replacing(settings_file) as tmp:
+            tmp.write_text(json.dumps(settings, indent=2) + "\n")
         bar = _Bar(len(todo), enabled=progress)
 
         def describe() -> list[dict]:  # campaign_summary.json and campaign.png of the table
             rows = [done[i] for i in sorted(done)]  # what campaign.csv holds, beyond --runs too
-            summary = out / ".campaign_summary.json.tmp"
-            summary.write_text(json.dumps(summarize_campaign(
-                rows, wind_min, wind_max, fault_value_max=fault_value_max), indent=2) + "\n")
-            summary.replace(out / "campaign_summary.json")
+            with replacing(out / "campaign_summary.json") as tmp:
+                tmp.write_text(json.dumps(summarize_campaign(
+                    rows, wind_min, wind_max, fault_value_max=fault_value_max), indent=2) + "\n")
             plot_campaign(rows, out, no_aftc_too, (wind_min, wind_max), fault_value_max)
             return rows
 
@@ -415,6 +412,7 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
             if todo:
                 shared = share_system(client, archive)  # on every worker, late ones too
                 choices = {i: draw(seed, i, wind_min, wind_max, fault_value_max) for i in todo}
+                given = shlex.join(system + [f"--set={o}" for o in overrides])  # for replays
                 futures = {client.submit(pair_task, shared, i, choices[i], stop_time,
                                          fault_after, no_aftc_too, overrides, environment(),
                                          timeout, pure=False): i
@@ -427,22 +425,19 @@ def run_campaign(out: Path, runs: int, workers: int = 2, scheduler: str | None =
                             # or it fails every row it gets
                             raise ClusterError(str(fut.exception()))
                         row = task_row(fut, run, choices[run])
-                        given = shlex.join(system + [f"--set={o}" for o in overrides])
                         row.update(row_replays(row, stop_time, str(out), given, no_aftc_too))
                         writer.writerow({k: _cell(row.get(k)) for k in FIELDS})
                         f.flush()
                         done[row["run"]] = {k: _cell(row.get(k)) for k in FIELDS}
                         bar.step()
-                except ClusterLost as err:  # the rows so far are in the table: say so
-                    bar.close()
+                except (ClusterLost, KeyboardInterrupt) as err:  # Ctrl-C, a batch job's
+                    bar.close()  # SIGTERM, a lost cluster: the rows so far are described
                     describe()
-                    have = sum(i < runs for i in done)
-                    raise ClusterLost(f"{err}; {have} of {runs} rows done in {table}: the same "
-                                      "command resumes the campaign on a cluster with workers"
-                                      ) from None
-                except KeyboardInterrupt:  # Ctrl-C, a batch job's SIGTERM: the rows so far
-                    bar.close()
-                    describe()
+                    if isinstance(err, ClusterLost):  # and said
+                        have = sum(i < runs for i in done)
+                        raise ClusterLost(f"{err}; {have} of {runs} rows done in {table}: the "
+                                          "same command resumes the campaign on a cluster with "
+                                          "workers") from None
                     raise
         bar.close()
         return describe()
@@ -683,13 +678,11 @@ def plot_campaign(rows: list[dict], out: Path, no_aftc_too: bool,
     for ax in axes:
         ax.grid(alpha=0.3)
     axes[1].legend(handles=handles, fontsize=8)
-    tmp = out / ".campaign.png.tmp"  # a signal while it is written leaves no half a plot
-    try:
-        fig.savefig(tmp, dpi=110, format="png")
-        tmp.replace(out / "campaign.png")
+    try:  # written whole or not at all, also when a signal lands meanwhile
+        with replacing(out / "campaign.png") as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
